@@ -1,0 +1,360 @@
+"""Controllers of one channel, in discrete time at a fixed period, fed only from the sensors.
+
+* :class:`SlidingModeController` -- Theorem 1 of the paper in the reduced (rigid-shaft) form
+  this project uses: sliding surface (19), control law (20)-(23) with the continuous robust
+  term of Remark 3, fuzzy friction estimate (16)-(18) with the adaptive laws (24), (26) and
+  projection. The README explains every departure from the printed law and why.
+* :class:`PaperLiteralController` -- eqs. (19)-(27) exactly as printed, on the full model
+  terms f(th_m), f(th_m'), f(th_n). With the paper's k' > 1 it is unstable: it is here so a
+  user can see it fail.
+* :class:`PidController` -- the PID baseline the paper compares with.
+
+All three take a :class:`~tvc_core.sensors.SensorSample` and the reference (angle, rate,
+acceleration) at the sample time and return the motor torque to apply, saturated at the
+drive's limit. The command computed at sample k is applied from sample k+1 on (one sample of
+computation delay); the observers account for it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+from .fuzzy import FuzzyFriction
+from .model import Derived
+from .params import ActuatorParams, PidGains, SmcGains
+from .sensors import SensorSample
+
+__all__ = ['ControlOutput', 'MotorObserver', 'SlidingModeController', 'PaperGains',
+           'PaperLiteralController', 'PidController', 'INTERNAL_NAMES']
+
+# Names of the internals every controller reports, in this order (the ROS suite publishes them
+# under these names; unused ones are NaN).
+INTERNAL_NAMES = (
+    'error_rad',                 # reference minus estimated nozzle angle
+    'error_m',                   # e of eq. (2), linear
+    'sliding_variable_m_s',      # s of eq. (19)
+    'friction_estimate_nm',      # F_hat_n, eq. (17)
+    'gamma1_nm',                 # gamma1_hat, eq. (26)
+    'motor_angle_est_rad',
+    'motor_rate_est_rad_s',
+    'nozzle_angle_est_rad',
+    'nozzle_rate_est_rad_s',
+    'deflection_est_m',          # low-pass of H th_n(meas) - Hm th_m(meas)
+    'torque_unsaturated_nm',
+)
+
+
+class ControlOutput(NamedTuple):
+    """What a controller returns at one sample: the torque and its internals."""
+
+    torque_nm: float
+    internals: tuple           # values in the order of INTERNAL_NAMES
+
+    def as_dict(self) -> dict:
+        return dict(zip(INTERNAL_NAMES, self.internals))
+
+
+class MotorObserver:
+    """Motor angle and rate from the quantised encoder, on the rigid-actuator model.
+
+    Predict with J_eq th_m'' = u - V_m th_m' - N L (L: the estimated nozzle load), correct with
+    the encoder; the gains put both error poles at exp(-bandwidth T) (critically damped).
+    """
+
+    def __init__(self, params: ActuatorParams, period_s: float, bandwidth_rad_s: float,
+                 delay_samples: int = 1) -> None:
+        d = Derived.of(params)
+        self.T = period_s
+        self.J = d.J_eq
+        self.N = d.N
+        self.Vm = params.motor_damping_nm_s_per_rad
+        p = math.exp(-bandwidth_rad_s * period_s)
+        self.g1 = 1.0 - p * p
+        self.g2 = (1.0 - p) ** 2 / period_s
+        self.delay = delay_samples
+        self.reset()
+
+    def reset(self) -> None:
+        self.angle = 0.0
+        self.rate = 0.0
+        self.started = False
+        self.pending = [0.0] * (self.delay + 1)   # commands not yet applied, oldest first
+
+    def update(self, measured_angle_rad: float, load_nm: float) -> tuple[float, float]:
+        """One predict-correct step; ``load_nm`` is the nozzle load the controller estimates."""
+        if not self.started:
+            self.angle, self.rate, self.started = measured_angle_rad, 0.0, True
+            return self.angle, self.rate
+        T = self.T
+        applied = self.pending[0]         # torque applied over the last interval
+        acc = (applied - self.Vm * self.rate - self.N * load_nm) / self.J
+        angle = self.angle + T * (self.rate + 0.5 * T * acc)
+        rate = self.rate + T * acc
+        nu = measured_angle_rad - angle
+        self.angle = angle + self.g1 * nu
+        self.rate = rate + self.g2 * nu
+        return self.angle, self.rate
+
+    def command(self, torque_nm: float) -> None:
+        """Record the command just sent (it acts after the delay)."""
+        pend = self.pending
+        del pend[0]
+        pend.append(torque_nm)
+
+
+class SlidingModeController:
+    """Adaptive fuzzy sliding-mode controller, reduced (rigid-shaft) form.
+
+    With the shaft treated as rigid on the controller's time scale (its mode is at 315 Hz, the
+    loop's bandwidth below 20 Hz), the motor obeys
+    J_eq th_m'' = u - V_m th_m' - N (F_n + w) with J_eq = J_m + N J_n H_m / H, and
+
+    .. math::
+
+        e = x_{ref} - x_m - k' \\hat d,\\qquad s = \\dot e + k e                      (2, 19)
+
+        u_e = \\frac{J_{eq}}{H_m}\\dot f_1 + V_m \\dot\\theta_m + N \\hat F_n            (21)
+
+        u_r = \\frac{J_{eq}}{H_m}\\eta s + N \\hat\\gamma_1                            (22, 23)
+
+        \\dot\\rho = \\lambda_1 b \\xi s,\\quad \\dot{\\hat\\gamma}_1 = \\lambda_3 b s,
+        \\quad b = N H_m / J_{eq}                                                    (24, 26)
+
+    where d_hat is the low-passed difference between the nozzle transducer and the motor
+    encoder (shaft deflection and any offset) and f1' = x_ref'' + k e'.
+    """
+
+    def __init__(self, actuator: ActuatorParams, gains: SmcGains, period_s: float,
+                 delay_samples: int = 1) -> None:
+        self.p = actuator
+        self.g = gains
+        d = Derived.of(actuator)
+        self.d = d
+        self.T = period_s
+        self.mass = d.J_eq / d.Hm            # J_eq / Hm: torque per linear acceleration
+        self.b = d.N * d.Hm / d.J_eq         # eq. (24)/(26) coefficient of F_n in s'
+        self.limit = actuator.torque_limit_nm
+        self.ref_limit = actuator.nozzle_limit_rad
+        self.fuzzy = FuzzyFriction(gains.fuzzy_sets, gains.fuzzy_angle_range_rad,
+                                   gains.fuzzy_rate_range_rad_s, gains.friction_bound_nm)
+        self.observer = MotorObserver(actuator, period_s, gains.observer_bandwidth_rad_s,
+                                      delay_samples)
+        self.alpha_defl = 1.0 - math.exp(-2.0 * math.pi * gains.deflection_filter_hz * period_s)
+        self.sign_switching = gains.switching == 'sign'
+        self.reset()
+
+    def reset(self) -> None:
+        self.fuzzy.reset()
+        self.observer.reset()
+        self.gamma1 = 0.0
+        self.deflection = None
+        self.friction = 0.0
+        self.last_torque = 0.0
+
+    def update(self, y: SensorSample, ref: tuple[float, float, float]) -> ControlOutput:
+        g, d = self.g, self.d
+        H, Hm = d.H, d.Hm
+        ref_angle, ref_rate, ref_acc = ref
+        # estimated states: deflection filter, then the observer with the last load estimate
+        defl = H * y.nozzle_angle_rad - Hm * y.motor_angle_rad
+        if self.deflection is None:
+            self.deflection = defl
+        else:
+            self.deflection += self.alpha_defl * (defl - self.deflection)
+        load = self.friction + (0.0 if self.sign_switching else self.gamma1)
+        th_m, w_m = self.observer.update(y.motor_angle_rad, load)
+        x_m, v_m = Hm * th_m, Hm * w_m
+        x_n_est = x_m + self.deflection
+        th_n, w_n = x_n_est / H, v_m / H
+        # error and sliding surface                                                (2, 3, 19)
+        e = H * ref_angle - x_m - g.k_prime * self.deflection
+        e_dot = H * ref_rate - v_m
+        s = e_dot + g.k * e
+        # fuzzy friction estimate                                                  (16)-(18)
+        self.friction = f_hat = self.fuzzy.evaluate(th_n, w_n)
+        # control law                                                              (20)-(23)
+        u_e = self.mass * (H * ref_acc + g.k * e_dot) + self.p.motor_damping_nm_s_per_rad * w_m \
+            + d.N * f_hat
+        if self.sign_switching:
+            u_r = self.mass * g.eta * s + d.N * g.switching_gain_nm * (
+                1.0 if s > 0.0 else (-1.0 if s < 0.0 else 0.0))
+        else:
+            u_r = self.mass * g.eta * s + d.N * self.gamma1
+        u_raw = u_e + u_r
+        lim = self.limit
+        u = lim if u_raw > lim else (-lim if u_raw < -lim else u_raw)
+        # adaptive laws, on s clipped to the adaptation band; frozen while the drive saturates
+        # in the direction the adaptation pushes                                   (24), (26)
+        band = g.adaptation_band_m_per_s
+        s_a = band if s > band else (-band if s < -band else s)
+        if not ((u_raw > lim and s_a > 0.0) or (u_raw < -lim and s_a < 0.0)):
+            T = self.T
+            self.fuzzy.adapt(T * g.lambda1 * self.b * s_a)
+            if not self.sign_switching:
+                gb = g.gamma1_bound_nm
+                g1 = self.gamma1 + T * g.lambda3 * self.b * s_a
+                self.gamma1 = gb if g1 > gb else (-gb if g1 < -gb else g1)
+        self.observer.command(u)
+        self.last_torque = u
+        return ControlOutput(u, (ref_angle - th_n, e, s, f_hat, self.gamma1, th_m, w_m, th_n,
+                                 w_n, self.deflection, u_raw))
+
+    @property
+    def adaptive_parameters(self) -> list[float]:
+        return self.fuzzy.parameters
+
+
+@dataclass(frozen=True)
+class PaperGains:
+    """Gains of the law as printed (paper Sec. IV); k' may be > 1 here."""
+
+    k: float
+    k_prime: float
+    eta: float
+    lambda1: float
+    lambda2: float
+    lambda3: float
+    lambda4: float
+    fuzzy_sets: int = 5
+    fuzzy_angle_range_rad: float = math.radians(6.0)
+    fuzzy_rate_range_rad_s: float = math.radians(6.0)
+    friction_bound_nm: float = 30.0
+
+    @classmethod
+    def step(cls) -> 'PaperGains':
+        return cls(k=15.0, k_prime=1.98, eta=200.0, lambda1=2500.0, lambda2=0.0,
+                   lambda3=50000.0, lambda4=0.0)
+
+    @classmethod
+    def continuous(cls) -> 'PaperGains':
+        return cls(k=10.0, k_prime=1.1, eta=40.0, lambda1=3.0e5, lambda2=0.0,
+                   lambda3=1.0e4, lambda4=0.0)
+
+
+class PaperLiteralController:
+    """Eqs. (19)-(27) exactly as printed, on the measured (or, with ideal sensors, true) states.
+
+    Rates come from the sensors when they report them (ideal sensors), else from backward
+    differences. No saturation is applied here beyond the drive's own limit.
+    """
+
+    def __init__(self, actuator: ActuatorParams, gains: PaperGains, period_s: float) -> None:
+        p, d = actuator, Derived.of(actuator)
+        self.p, self.d, self.gn, self.T = p, d, gains, period_s
+        Jm, Jn, Kr, H, Hm, N = (p.motor_inertia_kg_m2, p.nozzle_inertia_kg_m2,
+                                p.shaft_stiffness_n_per_m, d.H, d.Hm, d.N)
+        kp = gains.k_prime
+        a1, a2, a3 = 1.0 / Jm, H * Hm * Kr * N / Jm, H * H * Kr * N / Jm
+        a4, a5, a6 = p.motor_damping_nm_s_per_rad / Jm, H * Hm * Kr / Jn, Kr * H * H / Jn
+        self.c_thm = a2 * (1.0 - kp) * Hm - kp * H * a5         # f(th_m) / th_m
+        self.c_wm = (1.0 - kp) * Hm * a4                         # f(th_m') / th_m'
+        self.c_thn = (kp - 1.0) * Hm * a3 + kp * H * a6          # f(th_n) / th_n
+        self.f2 = (1.0 - kp) * Hm * N / Jm - kp * H / Jn
+        self.kHJ = kp * H / Jn
+        den = (1.0 - kp) * Hm * a1
+        self.g = 1.0 / den if den != 0.0 else math.inf           # [(1 - k') Hm a1]^-1
+        self.limit = p.torque_limit_nm
+        self.fuzzy = FuzzyFriction(gains.fuzzy_sets, gains.fuzzy_angle_range_rad,
+                                   gains.fuzzy_rate_range_rad_s, gains.friction_bound_nm)
+        self.reset()
+
+    def reset(self) -> None:
+        self.fuzzy.reset()
+        self.Lambda = self.gamma1 = self.gamma2 = 0.0
+        self.prev = None
+        self.last_torque = 0.0
+
+    def update(self, y: SensorSample, ref: tuple[float, float, float]) -> ControlOutput:
+        gn, d = self.gn, self.d
+        H, Hm, T = d.H, d.Hm, self.T
+        th_m, th_n = y.motor_angle_rad, y.nozzle_angle_rad
+        if math.isfinite(y.motor_rate_rad_s) and math.isfinite(y.nozzle_rate_rad_s):
+            w_m, w_n = y.motor_rate_rad_s, y.nozzle_rate_rad_s
+        elif self.prev is None:
+            w_m = w_n = 0.0
+        else:
+            w_m, w_n = (th_m - self.prev[0]) / T, (th_n - self.prev[1]) / T
+        self.prev = (th_m, th_n)
+        ref_angle, ref_rate, ref_acc = ref
+        kp = gn.k_prime
+        x_ref, v_ref, a_ref = H * ref_angle, H * ref_rate, H * ref_acc
+        e = x_ref - (1.0 - kp) * Hm * th_m - kp * H * th_n                   # (2), (3)
+        e_dot = v_ref - (1.0 - kp) * Hm * w_m - kp * H * w_n
+        s = e_dot + gn.k * e                                                  # (19)
+        f_hat = self.fuzzy.evaluate(th_n, w_n)                                # (17)
+        f1_dot = a_ref + gn.k * e_dot
+        u_e = self.g * (self.c_thm * th_m + self.c_wm * w_m + self.c_thn * th_n + f1_dot
+                        + self.f2 * self.Lambda + self.kHJ * f_hat)           # (21)
+        u_r = self.g * (gn.eta * s + self.kHJ * self.gamma1 + self.f2 * self.gamma2)  # (22, 23)
+        u_raw = u_e + u_r                                                     # (20)
+        lim = self.limit
+        u = u_raw if abs(u_raw) <= lim else math.copysign(lim, u_raw)
+        if not math.isfinite(u):
+            u = 0.0
+        self.fuzzy.adapt(T * gn.lambda1 * self.kHJ * s)                       # (24)
+        self.Lambda += T * gn.lambda2 * self.f2 * s                           # (25)
+        self.gamma1 += T * gn.lambda3 * self.kHJ * s                          # (26)
+        self.gamma2 += T * gn.lambda4 * self.f2 * s                           # (27)
+        self.last_torque = u
+        return ControlOutput(u, (ref_angle - th_n, e, s, f_hat, self.gamma1, th_m, w_m, th_n,
+                                 w_n, Hm * th_m - H * th_n, u_raw))
+
+    @property
+    def adaptive_parameters(self) -> list[float]:
+        return self.fuzzy.parameters
+
+
+class PidController:
+    """PID on the nozzle angle, the paper's baseline, with the same observer and filter.
+
+    u = Kp e + Ki int(e) + Kd e',  e = th_ref - th_n(est); the integral term is clamped
+    (anti-windup) and stops integrating while the drive saturates.
+    """
+
+    def __init__(self, actuator: ActuatorParams, gains: PidGains, period_s: float,
+                 observer_bandwidth_rad_s: float = 600.0, deflection_filter_hz: float = 0.5,
+                 delay_samples: int = 1) -> None:
+        self.p, self.gn, self.T = actuator, gains, period_s
+        self.d = Derived.of(actuator)
+        self.limit = actuator.torque_limit_nm
+        self.observer = MotorObserver(actuator, period_s, observer_bandwidth_rad_s,
+                                      delay_samples)
+        self.alpha_defl = 1.0 - math.exp(-2.0 * math.pi * deflection_filter_hz * period_s)
+        self.reset()
+
+    def reset(self) -> None:
+        self.observer.reset()
+        self.integral = 0.0
+        self.deflection = None
+        self.last_torque = 0.0
+
+    def update(self, y: SensorSample, ref: tuple[float, float, float]) -> ControlOutput:
+        d, gn = self.d, self.gn
+        defl = d.H * y.nozzle_angle_rad - d.Hm * y.motor_angle_rad
+        if self.deflection is None:
+            self.deflection = defl
+        else:
+            self.deflection += self.alpha_defl * (defl - self.deflection)
+        th_m, w_m = self.observer.update(y.motor_angle_rad, 0.0)
+        th_n = (d.Hm * th_m + self.deflection) / d.H
+        w_n = d.ratio * w_m
+        e = ref[0] - th_n
+        e_dot = ref[1] - w_n
+        u_raw = gn.kp_nm_per_rad * e + gn.kd_nm_s_per_rad * e_dot + self.integral
+        lim = self.limit
+        u = lim if u_raw > lim else (-lim if u_raw < -lim else u_raw)
+        if u == u_raw or (u_raw > lim) != (e > 0.0):
+            il = gn.integral_limit_nm
+            i = self.integral + self.T * gn.ki_nm_per_rad_s * e
+            self.integral = il if i > il else (-il if i < -il else i)
+        self.observer.command(u)
+        self.last_torque = u
+        nan = math.nan
+        return ControlOutput(u, (e, d.H * e, nan, nan, nan, th_m, w_m, th_n, w_n,
+                                 self.deflection, u_raw))
+
+    @property
+    def adaptive_parameters(self) -> list[float]:
+        return []

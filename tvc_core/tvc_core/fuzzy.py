@@ -1,0 +1,91 @@
+"""Adaptive fuzzy friction estimate of the paper, eqs. (16)-(18) and (24).
+
+M Gaussian membership functions on each input (nozzle angle and nozzle rate), M x M rules
+"IF th_n is A^l1 AND th_n' is A^l2 THEN Fn is B^l1l2", singleton fuzzification, product
+inference and centre-of-gravity defuzzification:
+
+.. math::
+
+    \\hat F_n = \\rho^T \\xi(\\theta),\\qquad
+    \\xi^{l_1 l_2} = \\frac{\\mu_{A^{l_1}}(\\theta_n)\\,\\mu_{A^{l_2}}(\\dot\\theta_n)}
+                          {\\sum_{l_1}\\sum_{l_2}\\mu_{A^{l_1}}(\\theta_n)\\,\\mu_{A^{l_2}}(\\dot\\theta_n)}
+
+With product inference the denominator factorises, so xi is the outer product of the two
+normalised membership vectors; this implementation uses that to stay within a few
+microseconds per evaluation. The adaptive law (24) is integrated with forward Euler and
+projected onto the box |rho| <= bound, which bounds the estimate (xi sums to one).
+"""
+
+from __future__ import annotations
+
+import math
+from math import exp
+from operator import mul
+
+__all__ = ['FuzzyFriction']
+
+
+class FuzzyFriction:
+    """M x M Gaussian fuzzy system with an adaptable consequent vector rho.
+
+    Parameters
+    ----------
+    sets : int
+        M, membership functions per input.
+    angle_range_rad, rate_range_rad_s : float
+        The centres span +- these (the paper: 6 deg and 6 deg/s); inputs are clipped to them.
+    bound_nm : float
+        Projection bound: every rho, and so the estimate, stays within +- this.
+    """
+
+    def __init__(self, sets: int, angle_range_rad: float, rate_range_rad_s: float,
+                 bound_nm: float) -> None:
+        if sets < 2:
+            raise ValueError(f'sets = {sets!r}: need at least 2 membership functions')
+        self.sets = sets
+        self.bound = bound_nm
+        self.ranges = (angle_range_rad, rate_range_rad_s)
+        self.centres = []
+        self.inv_two_sigma2 = []
+        for r in self.ranges:
+            spacing = 2.0 * r / (sets - 1)
+            sigma = spacing / (2.0 * math.sqrt(2.0 * math.log(2.0)))  # neighbours cross at 0.5
+            self.centres.append([-r + i * spacing for i in range(sets)])
+            self.inv_two_sigma2.append(1.0 / (2.0 * sigma * sigma))
+        self.rho = [0.0] * (sets * sets)      # l1 major: rho[l1 * M + l2]
+        self._xi = [0.0] * (sets * sets)
+        self._rho_max = 0.0                     # an upper bound of max |rho|
+
+    def _memberships(self, value: float, axis: int) -> list[float]:
+        r = self.ranges[axis]
+        v = r if value > r else (-r if value < -r else value)
+        c = self.inv_two_sigma2[axis]
+        mu = [exp(-c * (v - ci) * (v - ci)) for ci in self.centres[axis]]
+        inv = 1.0 / sum(mu)
+        return [m * inv for m in mu]
+
+    def evaluate(self, nozzle_angle_rad: float, nozzle_rate_rad_s: float) -> float:
+        """F_hat = rho^T xi (eq. 17); remembers xi for the next :meth:`adapt`."""
+        m2 = self._memberships(nozzle_rate_rad_s, 1)
+        self._xi = xi = [a * b for a in self._memberships(nozzle_angle_rad, 0) for b in m2]
+        return sum(map(mul, self.rho, xi))
+
+    def adapt(self, gain: float) -> None:
+        """rho += gain * xi, projected onto |rho| <= bound (eq. 24, ``gain`` = T lam1 b s)."""
+        xi = self._xi
+        self.rho = rho = [r + gain * x for r, x in zip(self.rho, xi)]
+        # xi sums to one, so no rho moved by more than |gain|; clip only when a bound is near
+        self._rho_max += abs(gain)
+        if self._rho_max > self.bound:
+            hi = self.bound
+            self.rho = rho = [hi if r > hi else (-hi if r < -hi else r) for r in rho]
+            self._rho_max = max(map(abs, rho))
+
+    def reset(self) -> None:
+        self.rho = [0.0] * (self.sets * self.sets)
+        self._rho_max = 0.0
+
+    @property
+    def parameters(self) -> list[float]:
+        """rho flattened row by row (l1 major)."""
+        return list(self.rho)

@@ -1,0 +1,139 @@
+"""The interface contract of the suite: every topic, its standard type, units, rate and QoS.
+
+This module is the single place the nodes, the recorder, ``tvc sim --out`` and ``tvc report``
+take topic names, types, joint names and QoS from; the README's table is generated from it
+(``tvc interface``). It is ROS-free: QoS is described as data here and turned into rclpy
+profiles by the nodes (``tvc_bringup.qos``).
+
+A real drive replaces the plant node by publishing the two sensor topics and subscribing to the
+torque command; nothing else changes. The ``/tvc/sim/...`` topics exist only in simulation.
+
+Named values: the controller's internals and the simulation's loads are published as
+sensor_msgs/JointState whose ``name`` holds ``<channel>/<quantity>`` and ``position`` the value,
+so PlotJuggler lists each quantity by name and Foxglove plots ``position[i]``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from .controllers import INTERNAL_NAMES
+from .params import CHANNEL_NAMES
+
+__all__ = ['QosSpec', 'TopicSpec', 'TOPICS', 'SENSOR_DATA', 'RELIABLE', 'LATCHED',
+           'motor_joint', 'nozzle_joint', 'topic', 'CONTROLLER_STATE_NAMES', 'SIM_LOAD_NAMES',
+           'qos_dict', 'NAMESPACE']
+
+NAMESPACE = '/tvc'
+
+
+def motor_joint(channel: str) -> str:
+    """Joint name of a channel's motor (encoder, torque command)."""
+    return f'{channel}_motor_joint'
+
+
+def nozzle_joint(channel: str) -> str:
+    """Joint name of a channel's nozzle axis (transducer, reference)."""
+    return f'{channel}_nozzle_joint'
+
+
+@dataclass(frozen=True)
+class QosSpec:
+    """A QoS profile as data (the subset rosbag2 records in offered_qos_profiles)."""
+
+    reliability: str      # 'reliable' | 'best_effort'
+    durability: str       # 'volatile' | 'transient_local'
+    depth: int
+    history: str = 'keep_last'
+
+
+SENSOR_DATA = QosSpec('best_effort', 'volatile', 5)        # rclpy qos_profile_sensor_data
+RELIABLE = QosSpec('reliable', 'volatile', 10)
+LATCHED = QosSpec('reliable', 'transient_local', 1)
+
+
+@dataclass(frozen=True)
+class TopicSpec:
+    name: str
+    type: str             # ROS 2 type name, 'pkg/msg/Type'
+    publisher: str
+    qos: QosSpec
+    rate: str
+    units: str
+    description: str
+    sim_only: bool = False
+
+
+# The controller state carries, per channel, the internals and the adaptive parameters rho.
+def _rho_names(sets: int) -> list[str]:
+    return [f'rho_{i}_{j}' for i in range(sets) for j in range(sets)]
+
+
+def CONTROLLER_STATE_NAMES(fuzzy_sets: int = 5) -> list[str]:
+    """Names in /tvc/controller/state for a controller with M = ``fuzzy_sets``."""
+    return [f'{ch}/{q}' for ch in CHANNEL_NAMES
+            for q in list(INTERNAL_NAMES) + _rho_names(fuzzy_sets)]
+
+
+SIM_LOAD_QUANTITIES = ('applied_torque_nm', 'transmitted_torque_nm', 'friction_nm',
+                       'disturbance_nm', 'at_stop')
+SIM_LOAD_NAMES = [f'{ch}/{q}' for ch in CHANNEL_NAMES for q in SIM_LOAD_QUANTITIES]
+
+TOPICS = (
+    TopicSpec('/tvc/motor/joint_states', 'sensor_msgs/msg/JointState', 'plant or drive',
+              SENSOR_DATA, 'sensor rate (1 kHz)',
+              'position rad (encoder count x 2 pi / counts per turn)',
+              'motor encoder angle per channel; joints <ch>_motor_joint; velocity only from '
+              'ideal sensors'),
+    TopicSpec('/tvc/nozzle/joint_states', 'sensor_msgs/msg/JointState', 'plant or drive',
+              SENSOR_DATA, 'sensor rate (1 kHz)', 'position rad',
+              'nozzle angle transducer per channel; joints <ch>_nozzle_joint'),
+    TopicSpec('/tvc/motor/torque_command', 'sensor_msgs/msg/JointState', 'controller',
+              RELIABLE, 'controller rate (1 kHz)', 'effort N m (motor torque)',
+              'torque set-point per motor joint; header.stamp = stamp of the sensor sample it '
+              'was computed from'),
+    TopicSpec('/tvc/reference', 'trajectory_msgs/msg/JointTrajectory', 'autopilot', RELIABLE,
+              'autopilot rate (100 Hz)', 'positions rad, velocities rad/s, accelerations rad/s^2',
+              'nozzle angle reference, one point per message, joints <ch>_nozzle_joint; '
+              'header.stamp = time the point is valid at'),
+    TopicSpec('/tvc/controller/state', 'sensor_msgs/msg/JointState', 'controller', RELIABLE,
+              'controller rate (1 kHz)', 'SI, unit in each name',
+              'named values: <ch>/error_rad, sliding_variable_m_s, friction_estimate_nm, '
+              'gamma1_nm, estimates, rho_i_j (fuzzy consequents)'),
+    TopicSpec('/tvc/sim/joint_states', 'sensor_msgs/msg/JointState', 'plant (sim only)',
+              RELIABLE, 'plant rate (1 kHz)', 'rad, rad/s, N m',
+              'true motor and nozzle angles and rates; effort = applied motor torque / '
+              'transmitted shaft torque D(Tl)', sim_only=True),
+    TopicSpec('/tvc/sim/loads', 'sensor_msgs/msg/JointState', 'plant (sim only)', RELIABLE,
+              'plant rate (1 kHz)', 'N m',
+              'named values: <ch>/applied_torque_nm, transmitted_torque_nm, friction_nm, '
+              'disturbance_nm, at_stop', sim_only=True),
+    TopicSpec('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', 'every node', RELIABLE,
+              '2 Hz and on every change', 'REP-107 levels',
+              'health of each node and channel'),
+    TopicSpec('/clock', 'rosgraph_msgs/msg/Clock', 'plant (lockstep only)', RELIABLE,
+              'every plant step', 's', 'simulation time in lockstep mode', sim_only=True),
+)
+
+_BY_NAME = {t.name: t for t in TOPICS}
+
+
+def topic(name: str) -> TopicSpec:
+    """The contract entry of topic ``name``."""
+    return _BY_NAME[name]
+
+
+def qos_dict(q: QosSpec) -> dict:
+    """The QoS profile in rosbag2's offered_qos_profiles form (rmw enum values, Jazzy)."""
+    never = {'sec': 9223372036, 'nsec': 854775807}     # rmw's "infinite" duration
+    return {
+        'history': {'keep_last': 1, 'keep_all': 2}[q.history],
+        'depth': q.depth,
+        'reliability': {'reliable': 1, 'best_effort': 2}[q.reliability],
+        'durability': {'transient_local': 1, 'volatile': 2}[q.durability],
+        'deadline': dict(never),
+        'lifespan': dict(never),
+        'liveliness': 1,
+        'liveliness_lease_duration': dict(never),
+        'avoid_ros_namespace_conventions': False,
+    }

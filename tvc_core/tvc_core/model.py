@@ -1,0 +1,277 @@
+"""Plant of one TVC channel: motor, ball screw, stiff shaft with dead-zone, nozzle (eqs. 4-15).
+
+States, in this order: motor angle th_m [rad], motor rate [rad/s], nozzle angle th_n [rad],
+nozzle rate [rad/s]. Inputs: motor torque u [N m] (saturated at the drive's limit) and the
+disturbance torque w [N m] at the nozzle.
+
+.. math::
+
+    J_m \\ddot\\theta_m = u - N D(T_l) - V_m \\dot\\theta_m                      (8, 9)
+
+    J_n \\ddot\\theta_n = D(T_l) - F_n - w,\\quad F_n = V_n\\dot\\theta_n + B_n\\theta_n    (11, 12)
+
+    T_l = H K_r (H_m \\theta_m - H \\theta_n)                                     (11, 14, 15)
+
+D is the dead-zone of eq. (4). Between two samples the input is held; the plant is linear in
+each of its regions (dead-zone engaged above U+, in the gap, engaged below U-; nozzle free or
+resting on a hard stop), so each region is integrated exactly by its matrix exponential. A
+sample in which the region changes is split into ``substeps`` exact sub-intervals.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import expm
+
+from .params import ActuatorParams, DisturbanceParams
+
+__all__ = ['Derived', 'ChannelPlant', 'PlantState', 'deadzone', 'disturbance_torque']
+
+
+@dataclass(frozen=True)
+class Derived:
+    """Constants derived from the actuator parameters (MODEL.md)."""
+
+    N: float        # motor torque per nozzle torque, Lb / (2 pi Ng H eta_m)        (10)
+    Hm: float       # screw travel per motor radian, Lb / (2 pi Ng) [m/rad]         (13)
+    H: float        # moment arm [m]
+    ratio: float    # nozzle rad per motor rad in a rigid shaft, Hm / H
+    J_eq: float     # motor-side inertia of the rigid actuator, Jm + N Jn Hm / H [kg m^2]
+    nozzle_stiffness: float  # H^2 Kr: shaft stiffness seen at the nozzle [N m/rad]
+
+    @classmethod
+    def of(cls, p: ActuatorParams) -> 'Derived':
+        H = p.moment_arm_m
+        N = p.screw_lead_m / (2.0 * math.pi * p.gear_ratio * H * p.transmission_efficiency)
+        Hm = p.screw_lead_m / (2.0 * math.pi * p.gear_ratio)
+        return cls(N=N, Hm=Hm, H=H, ratio=Hm / H,
+                   J_eq=p.motor_inertia_kg_m2 + N * p.nozzle_inertia_kg_m2 * Hm / H,
+                   nozzle_stiffness=H * H * p.shaft_stiffness_n_per_m)
+
+
+def deadzone(v: float, upper: float, lower: float) -> float:
+    """D(v) of eq. (4): v - U+ above U+, 0 in the gap, v - U- below U-."""
+    if v >= upper:
+        return v - upper
+    if v <= lower:
+        return v - lower
+    return 0.0
+
+
+def disturbance_torque(t: float, p: DisturbanceParams) -> float:
+    """w(t) = A sin(2 pi f t + phase) on [start, end], else 0 (paper Sec. IV: 10 sin t)."""
+    if p.amplitude_nm == 0.0 or t < p.start_s or t > p.end_s:
+        return 0.0
+    return p.amplitude_nm * math.sin(2.0 * math.pi * p.frequency_hz * t + p.phase_rad)
+
+
+@dataclass
+class PlantState:
+    """True state of one channel."""
+
+    motor_angle_rad: float = 0.0
+    motor_rate_rad_s: float = 0.0
+    nozzle_angle_rad: float = 0.0
+    nozzle_rate_rad_s: float = 0.0
+
+
+# Regions: index = 3 * stop + zone, zone 0: engaged above U+, 1: gap, 2: engaged below U-;
+# stop 0: free, 1: resting on +limit, 2: resting on -limit.
+_ZONE_UPPER, _ZONE_GAP, _ZONE_LOWER = 0, 1, 2
+
+
+class ChannelPlant:
+    """Actuator and nozzle of one channel, integrated exactly between held inputs.
+
+    Parameters
+    ----------
+    params : ActuatorParams
+        Physical parameters.
+    dt : float
+        Sample period [s]: the input is held over each call of :meth:`step`.
+    substeps : int
+        Exact sub-intervals used in a sample in which the plant changes region.
+    """
+
+    def __init__(self, params: ActuatorParams, dt: float, substeps: int = 16) -> None:
+        if not (dt > 0.0 and math.isfinite(dt)):
+            raise ValueError(f'dt = {dt!r}: must be a positive, finite sample period')
+        if substeps < 1:
+            raise ValueError(f'substeps = {substeps!r}: must be >= 1')
+        self.params = params
+        self.derived = Derived.of(params)
+        self.dt = dt
+        self.substeps = substeps
+        self.torque_limit_nm = params.torque_limit_nm
+        self.limit_rad = params.nozzle_limit_rad
+        self._upper = params.deadzone_upper_nm
+        self._lower = params.deadzone_lower_nm
+        self._has_deadzone = self._upper > 0.0 or self._lower < 0.0
+        self._full = [self._discretise(r, dt) for r in range(9)]
+        self._half = [self._discretise(r, dt / 2.0) for r in range(9)]
+        self._sub = [self._discretise(r, dt / substeps) for r in range(9)]
+        self.x = [0.0, 0.0, 0.0, 0.0]
+        self.t = 0.0
+        self.at_stop = 0          # 0 free, +1 on the upper stop, -1 on the lower stop
+        self.last_torque_nm = 0.0  # applied (saturated) motor torque
+        self.stop_hits = 0
+
+    # ---- model --------------------------------------------------------------------------
+    def _continuous(self, region: int) -> tuple[np.ndarray, np.ndarray]:
+        """A and the input matrix for inputs (u, w, 1) of one region."""
+        p, d = self.params, self.derived
+        Jm, Jn = p.motor_inertia_kg_m2, p.nozzle_inertia_kg_m2
+        HKr = d.H * p.shaft_stiffness_n_per_m
+        stop, zone = divmod(region, 3)
+        engaged = zone != _ZONE_GAP
+        offset = {_ZONE_UPPER: -self._upper, _ZONE_GAP: 0.0, _ZONE_LOWER: -self._lower}[zone]
+        # D(Tl) = c_m th_m + c_n th_n + offset, with Tl = H Kr (Hm th_m - H th_n)       (4, 11)
+        c_m = HKr * d.Hm if engaged else 0.0
+        c_n = -HKr * d.H if engaged else 0.0
+        off = offset if engaged else 0.0
+        A = np.zeros((4, 4))
+        B = np.zeros((4, 3))
+        A[0, 1] = 1.0
+        A[1, 0] = -d.N * c_m / Jm                       # (8): - N D(Tl)
+        A[1, 1] = -p.motor_damping_nm_s_per_rad / Jm     # (9): - Vm th_m'
+        A[1, 2] = -d.N * c_n / Jm
+        B[1, 0] = 1.0 / Jm
+        B[1, 2] = -d.N * off / Jm
+        if stop == 0:
+            A[2, 3] = 1.0
+            A[3, 0] = c_m / Jn                           # (11): D(Tl) - Fn - w
+            A[3, 2] = (c_n - p.nozzle_stiffness_nm_per_rad) / Jn
+            A[3, 3] = -p.nozzle_damping_nm_s_per_rad / Jn
+            B[3, 1] = -1.0 / Jn
+            B[3, 2] = off / Jn
+        return A, B
+
+    def _discretise(self, region: int, h: float) -> tuple[tuple, tuple]:
+        """Exact zero-order-hold discretisation: x+ = Phi x + Gamma (u, w, 1)."""
+        A, B = self._continuous(region)
+        M = np.zeros((7, 7))
+        M[:4, :4] = A * h
+        M[:4, 4:] = B * h
+        E = expm(M)
+        phi = tuple(tuple(float(v) for v in row) for row in E[:4, :4])
+        gam = tuple(tuple(float(v) for v in row) for row in E[:4, 4:])
+        return phi, gam
+
+    def shaft_torque_nm(self, x: list[float] | None = None) -> float:
+        """Tl = H Kr (x_m - x_n) (eq. 11)."""
+        x = self.x if x is None else x
+        d = self.derived
+        return d.H * self.params.shaft_stiffness_n_per_m * (d.Hm * x[0] - d.H * x[2])
+
+    def transmitted_torque_nm(self, x: list[float] | None = None) -> float:
+        """D(Tl): the torque the shaft passes to the nozzle (eq. 4)."""
+        return deadzone(self.shaft_torque_nm(x), self._upper, self._lower)
+
+    def friction_nm(self, x: list[float] | None = None) -> float:
+        """Fn = Vn th_n' + Bn th_n (eq. 12)."""
+        x = self.x if x is None else x
+        p = self.params
+        return p.nozzle_damping_nm_s_per_rad * x[3] + p.nozzle_stiffness_nm_per_rad * x[2]
+
+    def derivatives(self, x: list[float], u: float, w: float) -> list[float]:
+        """Continuous-time right-hand side (free nozzle), for independent checks."""
+        p = self.params
+        u = min(max(u, -self.torque_limit_nm), self.torque_limit_nm)
+        dtl = self.transmitted_torque_nm(x)
+        return [x[1],
+                (u - self.derived.N * dtl - p.motor_damping_nm_s_per_rad * x[1])
+                / p.motor_inertia_kg_m2,
+                x[3],
+                (dtl - self.friction_nm(x) - w) / p.nozzle_inertia_kg_m2]
+
+    # ---- integration -------------------------------------------------------------------
+    def _zone(self, x: list[float]) -> int:
+        if not self._has_deadzone:
+            return _ZONE_UPPER if self._upper == 0.0 else _ZONE_GAP
+        tl = self.shaft_torque_nm(x)
+        if tl >= self._upper:
+            return _ZONE_UPPER
+        if tl <= self._lower:
+            return _ZONE_LOWER
+        return _ZONE_GAP
+
+    def _region(self, x: list[float], w: float) -> int:
+        stop = 0
+        if self.at_stop:
+            # stays on the stop while the net torque presses the nozzle against it
+            net = self.transmitted_torque_nm(x) - self.params.nozzle_stiffness_nm_per_rad * x[2] - w
+            if net * self.at_stop > 0.0:
+                stop = 1 if self.at_stop > 0 else 2
+            else:
+                self.at_stop = 0
+        return 3 * stop + self._zone(x)
+
+    @staticmethod
+    def _apply(mats: tuple[tuple, tuple], x: list[float], u: float, w: float) -> list[float]:
+        (p0, p1, p2, p3), (g0, g1, g2, g3) = mats
+        x0, x1, x2, x3 = x
+        return [p0[0] * x0 + p0[1] * x1 + p0[2] * x2 + p0[3] * x3 + g0[0] * u + g0[1] * w + g0[2],
+                p1[0] * x0 + p1[1] * x1 + p1[2] * x2 + p1[3] * x3 + g1[0] * u + g1[1] * w + g1[2],
+                p2[0] * x0 + p2[1] * x1 + p2[2] * x2 + p2[3] * x3 + g2[0] * u + g2[1] * w + g2[2],
+                p3[0] * x0 + p3[1] * x1 + p3[2] * x2 + p3[3] * x3 + g3[0] * u + g3[1] * w + g3[2]]
+
+    def _enforce_stop(self, x: list[float]) -> list[float]:
+        """Inelastic hard stop: the nozzle never passes +-limit."""
+        lim = self.limit_rad
+        if x[2] > lim or (x[2] >= lim and x[3] > 0.0):
+            if self.at_stop != 1:
+                self.stop_hits += 1
+            self.at_stop = 1
+            return [x[0], x[1], lim, 0.0]
+        if x[2] < -lim or (x[2] <= -lim and x[3] < 0.0):
+            if self.at_stop != -1:
+                self.stop_hits += 1
+            self.at_stop = -1
+            return [x[0], x[1], -lim, 0.0]
+        return x
+
+    def step(self, torque_nm: float, w_nm: float = 0.0) -> list[float]:
+        """Advance one sample with the motor torque and disturbance held; return the state."""
+        lim = self.torque_limit_nm
+        if not math.isfinite(torque_nm):
+            torque_nm = 0.0      # a drive refuses a non-finite set-point
+        u = lim if torque_nm > lim else (-lim if torque_nm < -lim else torque_nm)
+        self.last_torque_nm = u
+        x = self.x
+        region = self._region(x, w_nm)
+        if not self._has_deadzone and not self.at_stop:
+            new = self._apply(self._full[region], x, u, w_nm)
+            if -self.limit_rad <= new[2] <= self.limit_rad:
+                self.x = new
+                self.t += self.dt
+                return new
+        elif self._has_deadzone and not self.at_stop:
+            # one exact step if the region is the same at the start, middle and end
+            new = self._apply(self._full[region], x, u, w_nm)
+            mid = self._apply(self._half[region], x, u, w_nm)
+            if (self._zone(new) == region and self._zone(mid) == region
+                    and -self.limit_rad <= new[2] <= self.limit_rad):
+                self.x = new
+                self.t += self.dt
+                return new
+        for _ in range(self.substeps):
+            region = self._region(x, w_nm)
+            x = self._enforce_stop(self._apply(self._sub[region], x, u, w_nm))
+        self.x = x
+        self.t += self.dt
+        return x
+
+    def reset(self, state: PlantState | None = None) -> None:
+        s = state or PlantState()
+        self.x = [s.motor_angle_rad, s.motor_rate_rad_s, s.nozzle_angle_rad, s.nozzle_rate_rad_s]
+        self.t = 0.0
+        self.at_stop = 0
+        self.stop_hits = 0
+        self.last_torque_nm = 0.0
+
+    @property
+    def state(self) -> PlantState:
+        return PlantState(*self.x)

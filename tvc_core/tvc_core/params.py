@@ -1,0 +1,335 @@
+"""Typed, validated parameters of one TVC channel, in SI units.
+
+Every parameter is a dataclass field that carries its unit, its allowed range and a one-line
+description in the field metadata. The same metadata validates a YAML file offline
+(:func:`load_yaml`), builds the ROS 2 parameter descriptors of the nodes, and documents the
+parameters, so the three can never disagree.
+
+The defaults are Table II of Wang, Lin and Yu (2016) with the typos fixed as ``shared/MODEL.md``
+explains: Jm = 1.78e-5 kg m^2 (printed 1.78e5), Vm in N m s/rad (printed N m/A).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any, Mapping
+
+import yaml
+
+__all__ = [
+    'ActuatorParams', 'ChannelConfig', 'DisturbanceParams', 'ParameterError', 'PidGains',
+    'ReferenceParams', 'SensorParams', 'SmcGains', 'SupervisorParams', 'describe', 'from_mapping',
+    'load_yaml', 'to_mapping', 'CHANNEL_NAMES',
+]
+
+CHANNEL_NAMES = ('pitch', 'yaw')
+
+
+class ParameterError(ValueError):
+    """A parameter is missing, of the wrong type or out of its allowed range."""
+
+
+def _p(default: Any, unit: str, description: str, low: float | None = None,
+       high: float | None = None, *, low_open: bool = False, choices: tuple | None = None,
+       read_only: bool = False) -> Any:
+    """Declare a parameter field with its unit, range and description."""
+    return field(default=default, metadata={
+        'unit': unit, 'description': description, 'low': low, 'high': high,
+        'low_open': low_open, 'choices': choices, 'read_only': read_only})
+
+
+@dataclass(frozen=True)
+class ActuatorParams:
+    """Electromechanical actuator and nozzle of one channel (paper Table II, eqs. 4-15)."""
+
+    motor_inertia_kg_m2: float = _p(1.78e-5, 'kg m^2', 'Jm, motor rotor and screw inertia',
+                                    0.0, 1.0, low_open=True)
+    motor_damping_nm_s_per_rad: float = _p(1.0e-3, 'N m s/rad', 'Vm, motor viscous friction',
+                                           0.0, 10.0)
+    gear_ratio: float = _p(3.0, '1', 'Ng, gear reduction between motor and ball screw',
+                           0.0, 1000.0, low_open=True)
+    transmission_efficiency: float = _p(0.85, '1', 'eta_m, transmission efficiency',
+                                        0.0, 1.0, low_open=True)
+    screw_lead_m: float = _p(6.0e-3, 'm', 'Lb, ball-screw lead (travel per screw turn)',
+                             0.0, 0.1, low_open=True)
+    moment_arm_m: float = _p(0.3447, 'm', 'H, actuator moment arm about the nozzle pivot',
+                             0.0, 10.0, low_open=True)
+    shaft_stiffness_n_per_m: float = _p(2.0e8, 'N/m', 'Kr, actuator shaft stiffness',
+                                        0.0, 1e12, low_open=True)
+    nozzle_inertia_kg_m2: float = _p(9.2, 'kg m^2', 'Jn, nozzle inertia about its pivot',
+                                     0.0, 1e4, low_open=True)
+    nozzle_damping_nm_s_per_rad: float = _p(55.0, 'N m s/rad',
+                                            'Vn, velocity friction of the sealing ring (eq. 12)',
+                                            0.0, 1e5)
+    nozzle_stiffness_nm_per_rad: float = _p(5.0, 'N m/rad',
+                                            'Bn, position friction of the sealing ring (eq. 12)',
+                                            0.0, 1e6)
+    deadzone_upper_nm: float = _p(0.0, 'N m', 'U+, upper dead-zone edge of the shaft torque '
+                                  '(eq. 4); 0 disables', 0.0, 1e4)
+    deadzone_lower_nm: float = _p(0.0, 'N m', 'U-, lower dead-zone edge of the shaft torque '
+                                  '(eq. 4, given as a value <= 0); 0 disables', -1e4, 0.0)
+    torque_constant_nm_per_a: float = _p(0.075, 'N m/A', 'Kt, motor torque constant',
+                                         0.0, 10.0, low_open=True)
+    max_current_a: float = _p(20.0, 'A', 'drive current limit', 0.0, 1e3, low_open=True)
+    nozzle_limit_rad: float = _p(math.radians(10.0), 'rad',
+                                 'mechanical hard stop of the nozzle, +- this angle',
+                                 0.0, math.radians(30.0), low_open=True)
+
+    @property
+    def torque_limit_nm(self) -> float:
+        """Motor torque limit: current limit times torque constant (1.5 N m by default)."""
+        return self.max_current_a * self.torque_constant_nm_per_a
+
+
+@dataclass(frozen=True)
+class DisturbanceParams:
+    """Unstructured disturbance torque w(t) = A sin(2 pi f t + phase) on t_start <= t <= t_end."""
+
+    amplitude_nm: float = _p(0.0, 'N m', 'A, disturbance amplitude at the nozzle', -1e4, 1e4)
+    frequency_hz: float = _p(1.0 / (2.0 * math.pi), 'Hz', 'f, disturbance frequency', 0.0, 1e3)
+    phase_rad: float = _p(0.0, 'rad', 'disturbance phase', -2 * math.pi, 2 * math.pi)
+    start_s: float = _p(0.0, 's', 'disturbance acts from this time', 0.0, 1e6)
+    end_s: float = _p(0.0, 's', 'disturbance acts until this time', 0.0, 1e6)
+
+
+@dataclass(frozen=True)
+class SensorParams:
+    """Incremental motor encoder and nozzle angle transducer of one channel."""
+
+    model: str = _p('realistic', '', "'realistic' (quantised, noisy) or 'ideal' (true angles "
+                    'and rates)', choices=('realistic', 'ideal'))
+    encoder_lines: int = _p(4096, 'lines/rev', 'incremental encoder lines per motor turn',
+                            1, 1 << 20)
+    encoder_decoding: int = _p(4, 'counts/line', 'quadrature decoding factor', choices=(1, 2, 4))
+    transducer_bits: int = _p(16, 'bit', 'nozzle angle transducer ADC resolution', 4, 32)
+    transducer_range_rad: float = _p(math.radians(10.0), 'rad',
+                                     'transducer full scale, +- this angle', 0.0, 1.0,
+                                     low_open=True)
+    transducer_noise_rad: float = _p(math.radians(1e-3), 'rad',
+                                     'transducer white noise, RMS', 0.0, 0.1)
+    rate_hz: float = _p(1000.0, 'Hz', 'sampling rate of both sensors', 1.0, 100000.0)
+
+
+@dataclass(frozen=True)
+class SmcGains:
+    """Sliding-mode controller of Theorem 1, in the reduced (rigid-shaft) form (README)."""
+
+    k: float = _p(30.0, '1/s', 'k, slope of the sliding surface s = de/dt + k e (eq. 19)',
+                  0.0, 1e4, low_open=True)
+    k_prime: float = _p(1.0, '1', "k', weight of the nozzle transducer in the error (eqs. 2-3)",
+                        0.0, 1.0)
+    eta: float = _p(80.0, '1/s', 'eta, reaching gain of the continuous robust term (eq. 23)',
+                    0.0, 1e5, low_open=True)
+    lambda1: float = _p(2.0e5, 'see README', 'lambda1, fuzzy friction adaptation gain (eq. 24)',
+                        0.0, 1e12)
+    lambda3: float = _p(2.0e6, 'see README', 'lambda3, gamma1 adaptation gain (eq. 26)',
+                        0.0, 1e12)
+    adaptation_band_m_per_s: float = _p(5.0e-3, 'm/s',
+                                        '|s| used by the adaptive laws is clipped to this band',
+                                        0.0, 10.0, low_open=True)
+    fuzzy_sets: int = _p(5, '1', 'M, Gaussian membership functions per input (M x M rules)',
+                         2, 15)
+    fuzzy_angle_range_rad: float = _p(math.radians(6.0), 'rad',
+                                      'fuzzy input range of the nozzle angle, +- this',
+                                      0.0, 1.0, low_open=True)
+    fuzzy_rate_range_rad_s: float = _p(math.radians(6.0), 'rad/s',
+                                       'fuzzy input range of the nozzle rate, +- this',
+                                       0.0, 10.0, low_open=True)
+    friction_bound_nm: float = _p(30.0, 'N m', 'projection bound on the estimated friction',
+                                  0.0, 1e5, low_open=True)
+    gamma1_bound_nm: float = _p(50.0, 'N m', 'projection bound on gamma1', 0.0, 1e5,
+                                low_open=True)
+    observer_bandwidth_rad_s: float = _p(600.0, 'rad/s',
+                                         'bandwidth of the motor angle/rate observer',
+                                         1.0, 1e5)
+    deflection_filter_hz: float = _p(0.5, 'Hz', 'cut-off of the low-pass filter on the nozzle '
+                                     'transducer minus motor encoder', 0.0, 1e3, low_open=True)
+    switching: str = _p('continuous', '', "'continuous' (Remark 3) or 'sign' (conventional "
+                        'switching, for comparison)', choices=('continuous', 'sign'))
+    switching_gain_nm: float = _p(30.0, 'N m', "gain of the sign() term when switching='sign'",
+                                  0.0, 1e5)
+
+
+@dataclass(frozen=True)
+class PidGains:
+    """PID baseline on the nozzle angle (the paper's comparison)."""
+
+    kp_nm_per_rad: float = _p(140.0, 'N m/rad', 'proportional gain', 0.0, 1e7)
+    ki_nm_per_rad_s: float = _p(900.0, 'N m/(rad s)', 'integral gain', 0.0, 1e9)
+    kd_nm_s_per_rad: float = _p(3.4, 'N m s/rad', 'derivative gain', 0.0, 1e5)
+    integral_limit_nm: float = _p(1.0, 'N m', 'anti-windup clamp on the integral term',
+                                  0.0, 1e3)
+
+
+@dataclass(frozen=True)
+class ReferenceParams:
+    """Nozzle angle reference of one channel (what the autopilot commands)."""
+
+    profile: str = _p('step', '', 'reference shape', choices=('step', 'sine', 'chirp', 'hold'))
+    amplitude_rad: float = _p(math.radians(1.0), 'rad', 'step size or sine amplitude',
+                              -1.0, 1.0)
+    offset_rad: float = _p(0.0, 'rad', 'constant added to the profile', -1.0, 1.0)
+    start_s: float = _p(0.0, 's', 'time the profile starts', 0.0, 1e6)
+    period_s: float = _p(8.0, 's', 'sine period', 0.0, 1e6, low_open=True)
+    chirp_f0_hz: float = _p(0.1, 'Hz', 'chirp start frequency', 0.0, 1e3)
+    chirp_f1_hz: float = _p(5.0, 'Hz', 'chirp end frequency', 0.0, 1e3)
+    chirp_duration_s: float = _p(20.0, 's', 'chirp sweep duration', 0.0, 1e6, low_open=True)
+    rate_limit_rad_s: float = _p(0.0, 'rad/s', 'step slew-rate limit (point-to-point); 0 = none',
+                                 0.0, 100.0)
+    accel_limit_rad_s2: float = _p(0.0, 'rad/s^2', 'step acceleration limit; 0 = none',
+                                   0.0, 1e5)
+    limit_margin_rad: float = _p(math.radians(0.5), 'rad',
+                                 'references are clamped this far inside the hard stop',
+                                 0.0, 0.5)
+
+
+@dataclass(frozen=True)
+class SupervisorParams:
+    """Fault detection of the controller (see issue 4)."""
+
+    sensor_timeout_periods: int = _p(5, 'periods', 'controller periods without a sensor '
+                                     'sample before the safe state', 1, 10000)
+    reference_timeout_s: float = _p(0.5, 's', 'age of the last reference after which the '
+                                    'controller holds its position', 0.0, 60.0, low_open=True)
+
+
+@dataclass(frozen=True)
+class ChannelConfig:
+    """Everything one channel needs: plant, sensors, controllers and reference."""
+
+    actuator: ActuatorParams = field(default_factory=ActuatorParams)
+    disturbance: DisturbanceParams = field(default_factory=DisturbanceParams)
+    sensors: SensorParams = field(default_factory=SensorParams)
+    smc: SmcGains = field(default_factory=SmcGains)
+    pid: PidGains = field(default_factory=PidGains)
+    reference: ReferenceParams = field(default_factory=ReferenceParams)
+
+
+# --- validation -------------------------------------------------------------------------------
+
+def _range_text(meta: Mapping[str, Any]) -> str:
+    if meta.get('choices'):
+        return 'one of ' + ', '.join(repr(c) for c in meta['choices'])
+    low, high = meta.get('low'), meta.get('high')
+    lo = '-inf' if low is None else f'{low:g}'
+    hi = 'inf' if high is None else f'{high:g}'
+    bracket = '(' if meta.get('low_open') or low is None else '['
+    unit = f" {meta['unit']}" if meta.get('unit') and meta['unit'] != '1' else ''
+    return f'{bracket}{lo}, {hi}]{unit}'
+
+
+def check_value(key: str, value: Any, f: dataclasses.Field) -> Any:
+    """Return ``value`` converted to the field's type, or raise ParameterError naming the key."""
+    meta = f.metadata
+    allowed = _range_text(meta)
+    if value is None:
+        raise ParameterError(f'{key}: missing value; allowed {allowed}')
+    typ = f.type if isinstance(f.type, type) else {'float': float, 'int': int,
+                                                     'str': str, 'bool': bool}[f.type]
+    if typ is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ParameterError(f'{key} = {value!r}: expected a number; allowed {allowed}')
+        value = float(value)
+        if not math.isfinite(value):
+            raise ParameterError(f'{key} = {value!r}: not finite; allowed {allowed}')
+    elif typ is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ParameterError(f'{key} = {value!r}: expected an integer; allowed {allowed}')
+    elif typ is str:
+        if not isinstance(value, str):
+            raise ParameterError(f'{key} = {value!r}: expected a string; allowed {allowed}')
+    if meta.get('choices') is not None:
+        if value not in meta['choices']:
+            raise ParameterError(f'{key} = {value!r}: not allowed; allowed {allowed}')
+        return value
+    low, high = meta.get('low'), meta.get('high')
+    too_low = low is not None and (value <= low if meta.get('low_open') else value < low)
+    if too_low or (high is not None and value > high):
+        raise ParameterError(f'{key} = {value!r}: out of range; allowed {allowed}')
+    return value
+
+
+def from_mapping(cls: type, mapping: Mapping[str, Any] | None, prefix: str = '',
+                 base: Any = None) -> Any:
+    """Build dataclass ``cls`` from a nested mapping, on top of ``base`` (or the defaults).
+
+    Unknown keys are refused (a misspelt gain must not silently fall back to its default);
+    keys that are absent keep the value of ``base``.
+    """
+    base = cls() if base is None else base
+    if mapping is None:
+        return base
+    if not isinstance(mapping, Mapping):
+        raise ParameterError(f'{prefix.rstrip(".") or "<top>"}: expected a mapping, '
+                             f'got {mapping!r}')
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(mapping) - set(fields))
+    if unknown:
+        raise ParameterError(f'{prefix}{unknown[0]}: unknown parameter; known: '
+                             + ', '.join(sorted(fields)))
+    changes = {}
+    for name, value in mapping.items():
+        f = fields[name]
+        key = prefix + name
+        sub = getattr(base, name)
+        if dataclasses.is_dataclass(sub):
+            changes[name] = from_mapping(type(sub), value, key + '.', sub)
+        else:
+            changes[name] = check_value(key, value, f)
+    result = dataclasses.replace(base, **changes)
+    _check_consistency(result, prefix)
+    return result
+
+
+def _check_consistency(obj: Any, prefix: str) -> None:
+    """Rules that span several parameters."""
+    if isinstance(obj, DisturbanceParams) and obj.end_s < obj.start_s:
+        raise ParameterError(f'{prefix}end_s = {obj.end_s!r}: must be >= {prefix}start_s '
+                             f'= {obj.start_s!r}')
+    if isinstance(obj, ActuatorParams):
+        # the hard stop has to be inside the transducer range is checked in ChannelConfig
+        pass
+    if isinstance(obj, ChannelConfig):
+        if obj.sensors.transducer_range_rad < obj.actuator.nozzle_limit_rad:
+            raise ParameterError(
+                f'{prefix}sensors.transducer_range_rad = {obj.sensors.transducer_range_rad!r}: '
+                f'must cover the hard stop, >= {prefix}actuator.nozzle_limit_rad '
+                f'= {obj.actuator.nozzle_limit_rad!r}')
+        if obj.reference.limit_margin_rad >= obj.actuator.nozzle_limit_rad:
+            raise ParameterError(
+                f'{prefix}reference.limit_margin_rad = {obj.reference.limit_margin_rad!r}: '
+                f'must be < {prefix}actuator.nozzle_limit_rad = {obj.actuator.nozzle_limit_rad!r}')
+
+
+def to_mapping(obj: Any) -> dict[str, Any]:
+    """The nested mapping of a parameter dataclass (inverse of :func:`from_mapping`)."""
+    return dataclasses.asdict(obj)
+
+
+def load_yaml(path: str, cls: type = ChannelConfig, base: Any = None) -> Any:
+    """Load and validate a YAML parameter file into ``cls``."""
+    try:
+        with open(path, encoding='utf-8') as stream:
+            data = yaml.safe_load(stream)
+    except OSError as exc:
+        raise ParameterError(f'{path}: cannot read: {exc.strerror}') from None
+    except yaml.YAMLError as exc:
+        raise ParameterError(f'{path}: not valid YAML: {exc}') from None
+    try:
+        return from_mapping(cls, data if data is not None else {}, '', base)
+    except ParameterError as exc:
+        raise ParameterError(f'{path}: {exc}') from None
+
+
+def describe(cls: type, prefix: str = '') -> list[tuple[str, dataclasses.Field]]:
+    """Flatten a parameter dataclass into (dotted name, field) pairs, for ROS descriptors."""
+    out = []
+    for f in dataclasses.fields(cls):
+        default = f.default_factory() if f.default is dataclasses.MISSING else f.default
+        if dataclasses.is_dataclass(default):
+            out.extend(describe(type(default), prefix + f.name + '.'))
+        else:
+            out.append((prefix + f.name, f))
+    return out

@@ -1,0 +1,251 @@
+"""Closed-loop simulation of the two channels, sample by sample, as the ROS suite runs it.
+
+Timeline of one sample k (period T, t_k = k T), the same in ``tvc sim`` and in the lockstep
+HIL run:
+
+1. the sensors sample the true state x_k at t_k;
+2. the controller reads them with the latest autopilot reference (stamped at or before t_k,
+   extrapolated to t_k) and computes the command u_k;
+3. the plant holds the command computed one sample earlier, u_{k-1} (one sample of computation
+   delay), and the disturbance at mid-interval, and integrates exactly to t_{k+1}.
+"""
+
+from __future__ import annotations
+
+import math
+import time as _time
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .controllers import (INTERNAL_NAMES, PaperGains, PaperLiteralController, PidController,
+                          SlidingModeController)
+from .model import ChannelPlant, disturbance_torque
+from .params import ChannelConfig, ParameterError
+from .reference import Profile, ReferenceSample
+from .sensors import ChannelSensors, sensor_seeds
+
+__all__ = ['CONTROLLERS', 'ChannelRun', 'SimResult', 'make_controller', 'simulate',
+           'ChannelLoop', 'decimation']
+
+CONTROLLERS = ('smc', 'smc-sign', 'pid', 'smc-literal')
+
+
+def make_controller(kind: str, cfg: ChannelConfig, period_s: float,
+                    literal_gains: PaperGains | None = None, delay_samples: int = 1):
+    """Build a controller of ``kind`` (one of :data:`CONTROLLERS`) for one channel."""
+    if kind == 'smc':
+        return SlidingModeController(cfg.actuator, cfg.smc, period_s, delay_samples)
+    if kind == 'smc-sign':
+        import dataclasses
+        gains = dataclasses.replace(cfg.smc, switching='sign')
+        return SlidingModeController(cfg.actuator, gains, period_s, delay_samples)
+    if kind == 'pid':
+        return PidController(cfg.actuator, cfg.pid, period_s, cfg.smc.observer_bandwidth_rad_s,
+                             cfg.smc.deflection_filter_hz, delay_samples)
+    if kind == 'smc-literal':
+        return PaperLiteralController(cfg.actuator, literal_gains or PaperGains.continuous(),
+                                      period_s)
+    raise ValueError(f'controller {kind!r}: not one of {", ".join(CONTROLLERS)}')
+
+
+def decimation(loop_rate_hz: float, rate_hz: float, what: str) -> int:
+    """Samples of the loop between two samples of a device at ``rate_hz`` (1 if faster)."""
+    if rate_hz >= loop_rate_hz:
+        ratio = rate_hz / loop_rate_hz
+        if abs(ratio - round(ratio)) > 1e-9:
+            raise ParameterError(f'{what} = {rate_hz:g} Hz: must be an integer multiple or '
+                                 f'divisor of the loop rate {loop_rate_hz:g} Hz')
+        return 1
+    ratio = loop_rate_hz / rate_hz
+    if abs(ratio - round(ratio)) > 1e-9:
+        raise ParameterError(f'{what} = {rate_hz:g} Hz: must be an integer multiple or '
+                             f'divisor of the loop rate {loop_rate_hz:g} Hz')
+    return int(round(ratio))
+
+
+class ChannelLoop:
+    """Plant, sensors and reference profile of one channel, stepped sample by sample.
+
+    The plant node of the ROS suite runs this very class; :func:`simulate` runs it together
+    with a controller in one process.
+    """
+
+    def __init__(self, cfg: ChannelConfig, period_s: float, seed: int, substeps: int = 16,
+                 delay_samples: int = 1) -> None:
+        self.cfg = cfg
+        self.T = period_s
+        self.plant = ChannelPlant(cfg.actuator, period_s, substeps)
+        self.sensors = ChannelSensors(cfg.sensors, seed)
+        self.sensor_every = decimation(1.0 / period_s, cfg.sensors.rate_hz,
+                                       'sensors.rate_hz')
+        self.pending = [0.0] * delay_samples      # commands not yet applied, oldest first
+        self.k = 0
+        self.sample = None
+
+    @property
+    def time_s(self) -> float:
+        return self.k * self.T
+
+    def measure(self):
+        """Sensor sample at the current time (held between samples of a slower sensor)."""
+        if self.sample is None or self.k % self.sensor_every == 0:
+            self.sample = self.sensors.sample(self.time_s, self.plant.x)
+        return self.sample
+
+    def advance(self, command_nm: float) -> float:
+        """Queue ``command_nm``, integrate one sample with the command due now; return it."""
+        pend = self.pending
+        if pend:
+            pend.append(command_nm)
+            applied = pend.pop(0)
+        else:
+            applied = command_nm
+        w = disturbance_torque(self.time_s + 0.5 * self.T, self.cfg.disturbance)
+        self.disturbance_nm = w
+        self.plant.step(applied, w)
+        self.k += 1
+        return applied
+
+
+@dataclass
+class ChannelRun:
+    """Time histories of one channel (one row per controller sample)."""
+
+    name: str
+    t: np.ndarray
+    ref: np.ndarray              # (n, 3): angle, rate, accel of the reference [rad, rad/s, rad/s^2]
+    state: np.ndarray            # (n, 4): true th_m, th_m', th_n, th_n' at t_k
+    measured: np.ndarray         # (n, 2): encoder motor angle, transducer nozzle angle [rad]
+    command_nm: np.ndarray       # u_k computed at t_k
+    applied_nm: np.ndarray       # torque the motor produced over [t_k, t_k+1)
+    friction_nm: np.ndarray      # true Fn at t_k
+    shaft_torque_nm: np.ndarray  # true D(Tl) at t_k
+    disturbance_nm: np.ndarray   # w over [t_k, t_k+1)
+    internals: dict = field(default_factory=dict)
+    adaptive: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    torque_constant_nm_per_a: float = 0.075
+    torque_limit_nm: float = 1.5
+    nozzle_limit_rad: float = math.radians(10.0)
+    reference_profile: str = 'step'
+    reference_amplitude_rad: float = 0.0
+    reference_start_s: float = 0.0
+    stop_hits: int = 0
+
+    @property
+    def nozzle_angle_rad(self) -> np.ndarray:
+        return self.state[:, 2]
+
+    @property
+    def error_rad(self) -> np.ndarray:
+        return self.ref[:, 0] - self.state[:, 2]
+
+
+@dataclass
+class SimResult:
+    """A whole run: settings and one :class:`ChannelRun` per channel."""
+
+    scenario: str
+    controller: str
+    rate_hz: float
+    sensors: str
+    seed: int
+    duration_s: float
+    channels: dict
+    wall_time_s: float = 0.0
+    controller_time_s: float = 0.0
+    diverged: str = ''
+    meta: dict = field(default_factory=dict)
+
+
+def simulate(configs: dict[str, ChannelConfig], *, controller: str = 'smc',
+             rate_hz: float = 1000.0, duration_s: float = 20.0, seed: int = 0,
+             autopilot_rate_hz: float = 100.0, substeps: int = 16,
+             literal_gains: PaperGains | None = None, scenario: str = 'custom',
+             delay_samples: int = 1, record_adaptive: bool = True) -> SimResult:
+    """Run the closed loop of every channel in ``configs`` for ``duration_s``.
+
+    Returns a :class:`SimResult`. A run whose state leaves the finite numbers stops early and
+    says so in ``diverged``.
+    """
+    if not (rate_hz > 0.0 and math.isfinite(rate_hz)):
+        raise ParameterError(f'rate_hz = {rate_hz!r}: must be a positive, finite rate')
+    if not (duration_s > 0.0 and math.isfinite(duration_s)):
+        raise ParameterError(f'duration_s = {duration_s!r}: must be positive and finite')
+    T = 1.0 / rate_hz
+    n = int(round(duration_s * rate_hz)) + 1
+    ap_every = decimation(rate_hz, autopilot_rate_hz, 'autopilot_rate_hz')
+    seeds = sensor_seeds(seed, len(configs))
+    names = list(configs)
+    loops, ctrls, profiles = [], [], []
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter('always')
+        for name, sd in zip(names, seeds):
+            cfg = configs[name]
+            loops.append(ChannelLoop(cfg, T, sd, substeps, delay_samples))
+            ctrls.append(make_controller(controller, cfg, T, literal_gains, delay_samples))
+            profiles.append(Profile(cfg.reference, cfg.actuator.nozzle_limit_rad))
+    messages = [str(w.message) for w in caught]
+    rows = {name: [] for name in names}
+    inner = {name: [] for name in names}
+    adapt = {name: [] for name in names}
+    ref_samples: list[ReferenceSample | None] = [None] * len(names)
+    diverged = ''
+    t_ctrl = 0.0
+    wall0 = _time.perf_counter()
+    perf = _time.perf_counter
+    k = 0
+    for k in range(n):
+        t = k * T
+        for c, name in enumerate(names):
+            loop, ctrl = loops[c], ctrls[c]
+            if k % ap_every == 0:
+                ref_samples[c] = profiles[c](t)
+            ref = ref_samples[c].at(t)
+            lim = profiles[c].limit_rad
+            if abs(ref[0]) > lim:                 # extrapolation never leaves the limits
+                ref = (math.copysign(lim, ref[0]), 0.0, 0.0)
+            y = loop.measure()
+            x = loop.plant.x
+            t0 = perf()
+            out = ctrl.update(y, ref)
+            t_ctrl += perf() - t0
+            applied = loop.advance(out.torque_nm)
+            rows[name].append((t, ref[0], ref[1], ref[2], x[0], x[1], x[2], x[3],
+                               y.motor_angle_rad, y.nozzle_angle_rad, out.torque_nm, applied,
+                               loop.plant.friction_nm(x), loop.plant.transmitted_torque_nm(x),
+                               loop.disturbance_nm))
+            inner[name].append(out.internals)
+            if record_adaptive:
+                adapt[name].append(ctrl.adaptive_parameters)
+            xs = loop.plant.x
+            if not math.isfinite(xs[0] + xs[1] + xs[2] + xs[3]):
+                diverged = f'{name}: state not finite at t = {t:.6f} s'
+        if diverged:
+            break
+    wall = _time.perf_counter() - wall0
+    channels = {}
+    for c, name in enumerate(names):
+        cfg = configs[name]
+        a = np.array(rows[name], dtype=float)
+        ins = np.array(inner[name], dtype=float).reshape(len(a), len(INTERNAL_NAMES))
+        channels[name] = ChannelRun(
+            name=name, t=a[:, 0], ref=a[:, 1:4], state=a[:, 4:8], measured=a[:, 8:10],
+            command_nm=a[:, 10], applied_nm=a[:, 11], friction_nm=a[:, 12],
+            shaft_torque_nm=a[:, 13], disturbance_nm=a[:, 14],
+            internals={key: ins[:, i] for i, key in enumerate(INTERNAL_NAMES)},
+            adaptive=np.array(adapt[name], dtype=float) if record_adaptive else np.zeros((0, 0)),
+            torque_constant_nm_per_a=cfg.actuator.torque_constant_nm_per_a,
+            torque_limit_nm=cfg.actuator.torque_limit_nm,
+            nozzle_limit_rad=cfg.actuator.nozzle_limit_rad,
+            reference_profile=cfg.reference.profile,
+            reference_amplitude_rad=cfg.reference.amplitude_rad,
+            reference_start_s=cfg.reference.start_s,
+            stop_hits=loops[c].plant.stop_hits)
+    return SimResult(scenario=scenario, controller=controller, rate_hz=rate_hz,
+                     sensors=configs[names[0]].sensors.model, seed=seed,
+                     duration_s=duration_s, channels=channels, wall_time_s=wall,
+                     controller_time_s=t_ctrl, diverged=diverged,
+                     meta={'warnings': messages, 'autopilot_rate_hz': autopilot_rate_hz,
+                           'substeps': substeps, 'delay_samples': delay_samples})
