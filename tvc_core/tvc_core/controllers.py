@@ -143,6 +143,9 @@ class SlidingModeController:
                                       delay_samples)
         self.alpha_defl = 1.0 - math.exp(-2.0 * math.pi * gains.deflection_filter_hz * period_s)
         self.sign_switching = gains.switching == 'sign'
+        self.Vm = actuator.motor_damping_nm_s_per_rad
+        self.rate1 = period_s * gains.lambda1 * self.b     # T lambda1 b: Euler step of (24)
+        self.rate3 = period_s * gains.lambda3 * self.b     # T lambda3 b: Euler step of (26)
         self.reset()
 
     def reset(self) -> None:
@@ -155,7 +158,8 @@ class SlidingModeController:
 
     def update(self, y: SensorSample, ref: tuple[float, float, float]) -> ControlOutput:
         g, d = self.g, self.d
-        H, Hm = d.H, d.Hm
+        H, Hm, N = d.H, d.Hm, d.N
+        k, k_prime, mass = g.k, g.k_prime, self.mass
         ref_angle, ref_rate, ref_acc = ref
         # estimated states: deflection filter, then the observer with the last load estimate
         defl = H * y.nozzle_angle_rad - Hm * y.motor_angle_rad
@@ -163,26 +167,25 @@ class SlidingModeController:
             self.deflection = defl
         else:
             self.deflection += self.alpha_defl * (defl - self.deflection)
-        load = self.friction + (0.0 if self.sign_switching else self.gamma1)
+        deflection = self.deflection
+        load = self.friction if self.sign_switching else self.friction + self.gamma1
         th_m, w_m = self.observer.update(y.motor_angle_rad, load)
         x_m, v_m = Hm * th_m, Hm * w_m
-        x_n_est = x_m + self.deflection
-        th_n, w_n = x_n_est / H, v_m / H
+        th_n, w_n = (x_m + deflection) / H, v_m / H
         # error and sliding surface                                                (2, 3, 19)
-        e = H * ref_angle - x_m - g.k_prime * self.deflection
+        e = H * ref_angle - x_m - k_prime * deflection
         e_dot = H * ref_rate - v_m
-        s = e_dot + g.k * e
+        s = e_dot + k * e
         # fuzzy friction estimate                                                  (16)-(18)
         self.friction = f_hat = self.fuzzy.evaluate(th_n, w_n)
-        # control law                                                              (20)-(23)
-        u_e = self.mass * (H * ref_acc + g.k * e_dot) + self.p.motor_damping_nm_s_per_rad * w_m \
-            + d.N * f_hat
+        # control law: u_e (21) + u_r (22, 23)                                     (20)
+        u_e = mass * (H * ref_acc + k * e_dot) + self.Vm * w_m + N * f_hat
         if self.sign_switching:
-            u_r = self.mass * g.eta * s + d.N * g.switching_gain_nm * (
-                1.0 if s > 0.0 else (-1.0 if s < 0.0 else 0.0))
+            robust = g.switching_gain_nm if s > 0.0 else (-g.switching_gain_nm if s < 0.0
+                                                          else 0.0)
         else:
-            u_r = self.mass * g.eta * s + d.N * self.gamma1
-        u_raw = u_e + u_r
+            robust = self.gamma1
+        u_raw = u_e + mass * g.eta * s + N * robust
         lim = self.limit
         u = lim if u_raw > lim else (-lim if u_raw < -lim else u_raw)
         # adaptive laws, on s clipped to the adaptation band; frozen while the drive saturates
@@ -190,16 +193,15 @@ class SlidingModeController:
         band = g.adaptation_band_m_per_s
         s_a = band if s > band else (-band if s < -band else s)
         if not ((u_raw > lim and s_a > 0.0) or (u_raw < -lim and s_a < 0.0)):
-            T = self.T
-            self.fuzzy.adapt(T * g.lambda1 * self.b * s_a)
+            self.fuzzy.adapt(self.rate1 * s_a)
             if not self.sign_switching:
                 gb = g.gamma1_bound_nm
-                g1 = self.gamma1 + T * g.lambda3 * self.b * s_a
+                g1 = self.gamma1 + self.rate3 * s_a
                 self.gamma1 = gb if g1 > gb else (-gb if g1 < -gb else g1)
         self.observer.command(u)
         self.last_torque = u
         return ControlOutput(u, (ref_angle - th_n, e, s, f_hat, self.gamma1, th_m, w_m, th_n,
-                                 w_n, self.deflection, u_raw))
+                                 w_n, deflection, u_raw))
 
     @property
     def adaptive_parameters(self) -> list[float]:
@@ -309,8 +311,10 @@ class PaperLiteralController:
 class PidController:
     """PID on the nozzle angle, the paper's baseline, with the same observer and filter.
 
-    u = Kp e + Ki int(e) + Kd e',  e = th_ref - th_n(est); the integral term is clamped
-    (anti-windup) and stops integrating while the drive saturates.
+    u = Kp (b th_ref - th_n) + Ki int(e) + Kd e',  e = th_ref - th_n(est), with the setpoint
+    weight b of a 2-DOF PID; the integral term is clamped (anti-windup), stops integrating
+    while the drive saturates, and with ``integral_band_rad`` integrates only near the reference
+    (integral separation, the usual cure for the overshoot an integral causes on steps).
     """
 
     def __init__(self, actuator: ActuatorParams, gains: PidGains, period_s: float,
@@ -342,10 +346,12 @@ class PidController:
         w_n = d.ratio * w_m
         e = ref[0] - th_n
         e_dot = ref[1] - w_n
-        u_raw = gn.kp_nm_per_rad * e + gn.kd_nm_s_per_rad * e_dot + self.integral
+        u_raw = gn.kp_nm_per_rad * (gn.setpoint_weight * ref[0] - th_n) \
+            + gn.kd_nm_s_per_rad * e_dot + self.integral
         lim = self.limit
         u = lim if u_raw > lim else (-lim if u_raw < -lim else u_raw)
-        if u == u_raw or (u_raw > lim) != (e > 0.0):
+        band = gn.integral_band_rad
+        if (band == 0.0 or -band < e < band) and (u == u_raw or (u_raw > lim) != (e > 0.0)):
             il = gn.integral_limit_nm
             i = self.integral + self.T * gn.ki_nm_per_rad_s * e
             self.integral = il if i > il else (-il if i < -il else i)

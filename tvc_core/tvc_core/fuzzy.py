@@ -53,27 +53,32 @@ class FuzzyFriction:
             self.centres.append([-r + i * spacing for i in range(sets)])
             self.inv_two_sigma2.append(1.0 / (2.0 * sigma * sigma))
         self.rho = [0.0] * (sets * sets)      # l1 major: rho[l1 * M + l2]
-        self._xi = [0.0] * (sets * sets)
+        self._products = [0.0] * (sets * sets)  # mu_l1 mu_l2 of the last evaluation
+        self._inv_total = 0.0                   # 1 / sum of the products
         self._rho_max = 0.0                     # an upper bound of max |rho|
-
-    def _memberships(self, value: float, axis: int) -> list[float]:
-        r = self.ranges[axis]
-        v = r if value > r else (-r if value < -r else value)
-        c = self.inv_two_sigma2[axis]
-        mu = [exp(-c * (v - ci) * (v - ci)) for ci in self.centres[axis]]
-        inv = 1.0 / sum(mu)
-        return [m * inv for m in mu]
 
     def evaluate(self, nozzle_angle_rad: float, nozzle_rate_rad_s: float) -> float:
         """F_hat = rho^T xi (eq. 17); remembers xi for the next :meth:`adapt`."""
-        m2 = self._memberships(nozzle_rate_rad_s, 1)
-        self._xi = xi = [a * b for a in self._memberships(nozzle_angle_rad, 0) for b in m2]
-        return sum(map(mul, self.rho, xi))
+        (r1, r2), (c1, c2) = self.ranges, self.inv_two_sigma2
+        v = r1 if nozzle_angle_rad > r1 else (-r1 if nozzle_angle_rad < -r1 else nozzle_angle_rad)
+        m1 = [exp(-c1 * (v - ci) * (v - ci)) for ci in self.centres[0]]
+        v = r2 if nozzle_rate_rad_s > r2 else (-r2 if nozzle_rate_rad_s < -r2
+                                               else nozzle_rate_rad_s)
+        m2 = [exp(-c2 * (v - ci) * (v - ci)) for ci in self.centres[1]]
+        # product inference; the denominator of (18) factorises into the two sums
+        self._inv_total = inv = 1.0 / (sum(m1) * sum(m2))
+        self._products = prod = [a * b for a in m1 for b in m2]
+        return sum(map(mul, self.rho, prod)) * inv                          # (16), (17)
+
+    def regressor(self) -> list[float]:
+        """xi of the last evaluation (eq. 18), l1 major."""
+        inv = self._inv_total
+        return [p * inv for p in self._products]
 
     def adapt(self, gain: float) -> None:
         """rho += gain * xi, projected onto |rho| <= bound (eq. 24, ``gain`` = T lam1 b s)."""
-        xi = self._xi
-        self.rho = rho = [r + gain * x for r, x in zip(self.rho, xi)]
+        g = gain * self._inv_total
+        self.rho = rho = [r + g * p for r, p in zip(self.rho, self._products)]
         # xi sums to one, so no rho moved by more than |gain|; clip only when a bound is near
         self._rho_max += abs(gain)
         if self._rho_max > self.bound:
@@ -87,5 +92,5 @@ class FuzzyFriction:
 
     @property
     def parameters(self) -> list[float]:
-        """rho flattened row by row (l1 major)."""
-        return list(self.rho)
+        """rho flattened row by row (l1 major); a new list after every change, never mutated."""
+        return self.rho

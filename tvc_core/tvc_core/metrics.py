@@ -47,14 +47,19 @@ def trace_of_run(run) -> Trace:
                  friction_est_nm=run.internals.get('friction_estimate_nm'))
 
 
-def _reference_kind(t: np.ndarray, ref: np.ndarray) -> tuple[str, float, float, float]:
-    """('step', size, start time, final) or ('tracking', amplitude, start time, mean)."""
+def _reference_kind(t: np.ndarray, ref: np.ndarray,
+                    angle: np.ndarray) -> tuple[str, float, float, float]:
+    """('step', size, start time, final) or ('tracking', amplitude, start time, centre).
+
+    A step taken at the first sample is measured from where the nozzle started.
+    """
     final = ref[-1]
     tail = t >= t[0] + 0.8 * (t[-1] - t[0])
     moved = np.nonzero(np.abs(ref - ref[0]) > 1e-12)[0]
     start = float(t[moved[0]]) if len(moved) else float(t[0])
-    if np.all(np.abs(ref[tail] - final) <= 1e-12) and abs(final - ref[0]) > 1e-12:
-        return 'step', float(final - ref[0]), start, float(final)
+    initial = ref[0] if len(moved) else angle[0]
+    if np.all(np.abs(ref[tail] - final) <= 1e-12) and abs(final - initial) > 1e-9:
+        return 'step', float(final - initial), start, float(final)
     centre = 0.5 * (np.max(ref) + np.min(ref))
     return 'tracking', float(0.5 * (np.max(ref) - np.min(ref))), start, float(centre)
 
@@ -81,7 +86,7 @@ def channel_metrics(tr: Trace) -> dict:
         raise ValueError('a trace needs at least two samples')
     err = ref - ang
     duration = float(t[-1] - t[0])
-    kind, size, start, final = _reference_kind(t, ref)
+    kind, size, start, final = _reference_kind(t, ref, ang)
     tail = t >= t[0] + 0.9 * duration
     out: dict = {'reference_kind': kind}
     if kind == 'step':

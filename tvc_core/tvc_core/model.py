@@ -96,7 +96,7 @@ class ChannelPlant:
         Exact sub-intervals used in a sample in which the plant changes region.
     """
 
-    def __init__(self, params: ActuatorParams, dt: float, substeps: int = 16) -> None:
+    def __init__(self, params: ActuatorParams, dt: float, substeps: int = 64) -> None:
         if not (dt > 0.0 and math.isfinite(dt)):
             raise ValueError(f'dt = {dt!r}: must be a positive, finite sample period')
         if substeps < 1:
@@ -160,17 +160,21 @@ class ChannelPlant:
         gam = tuple(tuple(float(v) for v in row) for row in E[:4, 4:])
         return phi, gam
 
-    def shaft_torque_nm(self, x: list[float] | None = None) -> float:
-        """Tl = H Kr (x_m - x_n) (eq. 11)."""
+    def shaft_torque_nm(self, x=None):
+        """Tl = H Kr (x_m - x_n) (eq. 11); ``x`` a state, or states as rows of an array."""
         x = self.x if x is None else x
         d = self.derived
         return d.H * self.params.shaft_stiffness_n_per_m * (d.Hm * x[0] - d.H * x[2])
 
-    def transmitted_torque_nm(self, x: list[float] | None = None) -> float:
+    def transmitted_torque_nm(self, x=None):
         """D(Tl): the torque the shaft passes to the nozzle (eq. 4)."""
-        return deadzone(self.shaft_torque_nm(x), self._upper, self._lower)
+        tl = self.shaft_torque_nm(x)
+        if isinstance(tl, np.ndarray):
+            up, lo = self._upper, self._lower
+            return np.where(tl >= up, tl - up, np.where(tl <= lo, tl - lo, 0.0))
+        return deadzone(tl, self._upper, self._lower)
 
-    def friction_nm(self, x: list[float] | None = None) -> float:
+    def friction_nm(self, x=None):
         """Fn = Vn th_n' + Bn th_n (eq. 12)."""
         x = self.x if x is None else x
         p = self.params
@@ -219,8 +223,10 @@ class ChannelPlant:
                 p3[0] * x0 + p3[1] * x1 + p3[2] * x2 + p3[3] * x3 + g3[0] * u + g3[1] * w + g3[2]]
 
     def _enforce_stop(self, x: list[float]) -> list[float]:
-        """Inelastic hard stop: the nozzle never passes +-limit."""
+        """Inelastic hard stop: the nozzle never passes +-limit, and rests exactly on it."""
         lim = self.limit_rad
+        if self.at_stop:
+            return [x[0], x[1], self.at_stop * lim, 0.0]
         if x[2] > lim or (x[2] >= lim and x[3] > 0.0):
             if self.at_stop != 1:
                 self.stop_hits += 1

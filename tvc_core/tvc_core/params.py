@@ -122,9 +122,9 @@ class SmcGains:
                         0.0, 1.0)
     eta: float = _p(80.0, '1/s', 'eta, reaching gain of the continuous robust term (eq. 23)',
                     0.0, 1e5, low_open=True)
-    lambda1: float = _p(2.0e5, 'see README', 'lambda1, fuzzy friction adaptation gain (eq. 24)',
+    lambda1: float = _p(3.0e7, 'see README', 'lambda1, fuzzy friction adaptation gain (eq. 24)',
                         0.0, 1e12)
-    lambda3: float = _p(2.0e6, 'see README', 'lambda3, gamma1 adaptation gain (eq. 26)',
+    lambda3: float = _p(5.0e5, 'see README', 'lambda3, gamma1 adaptation gain (eq. 26)',
                         0.0, 1e12)
     adaptation_band_m_per_s: float = _p(5.0e-3, 'm/s',
                                         '|s| used by the adaptive laws is clipped to this band',
@@ -156,11 +156,15 @@ class SmcGains:
 class PidGains:
     """PID baseline on the nozzle angle (the paper's comparison)."""
 
-    kp_nm_per_rad: float = _p(140.0, 'N m/rad', 'proportional gain', 0.0, 1e7)
-    ki_nm_per_rad_s: float = _p(900.0, 'N m/(rad s)', 'integral gain', 0.0, 1e9)
-    kd_nm_s_per_rad: float = _p(3.4, 'N m s/rad', 'derivative gain', 0.0, 1e5)
-    integral_limit_nm: float = _p(1.0, 'N m', 'anti-windup clamp on the integral term',
+    kp_nm_per_rad: float = _p(73.2, 'N m/rad', 'proportional gain', 0.0, 1e7)
+    ki_nm_per_rad_s: float = _p(1830.0, 'N m/(rad s)', 'integral gain', 0.0, 1e9)
+    kd_nm_s_per_rad: float = _p(2.34, 'N m s/rad', 'derivative gain', 0.0, 1e5)
+    setpoint_weight: float = _p(1.0, '1', 'b, share of the reference in the proportional term '
+                                '(2-DOF PID: u = Kp (b r - y) + ...)', 0.0, 1.0)
+    integral_limit_nm: float = _p(0.3, 'N m', 'anti-windup clamp on the integral term',
                                   0.0, 1e3)
+    integral_band_rad: float = _p(math.radians(0.01), 'rad', 'integral separation: integrate only while '
+                                  '|error| < this; 0 = always', 0.0, 1.0)
 
 
 @dataclass(frozen=True)

@@ -46,12 +46,12 @@ class ReferenceSample:
 
 def _trapezoid(t: float, distance: float, vmax: float, amax: float) -> tuple[float, float, float]:
     """Point-to-point move of ``distance`` under rate and acceleration limits (0 = none)."""
-    if t <= 0.0:
+    if t < 0.0:
         return 0.0, 0.0, 0.0
+    if vmax <= 0.0 and amax <= 0.0:                 # a true step, taken at t = 0
+        return distance, 0.0, 0.0
     sgn = 1.0 if distance >= 0.0 else -1.0
     d = abs(distance)
-    if vmax <= 0.0 and amax <= 0.0:
-        return distance, 0.0, 0.0
     if amax <= 0.0:                                 # rate-limited ramp
         if t * vmax >= d:
             return distance, 0.0, 0.0

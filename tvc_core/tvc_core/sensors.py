@@ -9,7 +9,7 @@ are there to show what the controller does with perfect information.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -20,8 +20,7 @@ __all__ = ['SensorSample', 'ChannelSensors', 'sensor_seeds']
 _NOISE_BLOCK = 4096
 
 
-@dataclass(frozen=True)
-class SensorSample:
+class SensorSample(NamedTuple):
     """What the sensors of one channel report at one instant.
 
     Rates are NaN where the sensor does not measure them (every realistic sensor).

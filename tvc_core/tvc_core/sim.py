@@ -72,7 +72,7 @@ class ChannelLoop:
     with a controller in one process.
     """
 
-    def __init__(self, cfg: ChannelConfig, period_s: float, seed: int, substeps: int = 16,
+    def __init__(self, cfg: ChannelConfig, period_s: float, seed: int, substeps: int = 64,
                  delay_samples: int = 1) -> None:
         self.cfg = cfg
         self.T = period_s
@@ -123,11 +123,13 @@ class ChannelRun:
     friction_nm: np.ndarray      # true Fn at t_k
     shaft_torque_nm: np.ndarray  # true D(Tl) at t_k
     disturbance_nm: np.ndarray   # w over [t_k, t_k+1)
+    at_stop: np.ndarray          # +1 / -1 while the nozzle rests on a hard stop, else 0
     internals: dict = field(default_factory=dict)
     adaptive: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     torque_constant_nm_per_a: float = 0.075
     torque_limit_nm: float = 1.5
     nozzle_limit_rad: float = math.radians(10.0)
+    moment_arm_m: float = 0.3447
     reference_profile: str = 'step'
     reference_amplitude_rad: float = 0.0
     reference_start_s: float = 0.0
@@ -154,14 +156,13 @@ class SimResult:
     duration_s: float
     channels: dict
     wall_time_s: float = 0.0
-    controller_time_s: float = 0.0
     diverged: str = ''
     meta: dict = field(default_factory=dict)
 
 
 def simulate(configs: dict[str, ChannelConfig], *, controller: str = 'smc',
              rate_hz: float = 1000.0, duration_s: float = 20.0, seed: int = 0,
-             autopilot_rate_hz: float = 100.0, substeps: int = 16,
+             autopilot_rate_hz: float = 100.0, substeps: int = 64,
              literal_gains: PaperGains | None = None, scenario: str = 'custom',
              delay_samples: int = 1, record_adaptive: bool = True) -> SimResult:
     """Run the closed loop of every channel in ``configs`` for ``duration_s``.
@@ -192,30 +193,24 @@ def simulate(configs: dict[str, ChannelConfig], *, controller: str = 'smc',
     adapt = {name: [] for name in names}
     ref_samples: list[ReferenceSample | None] = [None] * len(names)
     diverged = ''
-    t_ctrl = 0.0
     wall0 = _time.perf_counter()
-    perf = _time.perf_counter
-    k = 0
+    steps = list(zip(names, loops, ctrls, profiles, range(len(names))))
     for k in range(n):
         t = k * T
-        for c, name in enumerate(names):
-            loop, ctrl = loops[c], ctrls[c]
+        for name, loop, ctrl, profile, c in steps:
             if k % ap_every == 0:
-                ref_samples[c] = profiles[c](t)
+                ref_samples[c] = profile(t)
             ref = ref_samples[c].at(t)
-            lim = profiles[c].limit_rad
-            if abs(ref[0]) > lim:                 # extrapolation never leaves the limits
+            lim = profile.limit_rad
+            if ref[0] > lim or ref[0] < -lim:     # extrapolation never leaves the limits
                 ref = (math.copysign(lim, ref[0]), 0.0, 0.0)
             y = loop.measure()
             x = loop.plant.x
-            t0 = perf()
             out = ctrl.update(y, ref)
-            t_ctrl += perf() - t0
             applied = loop.advance(out.torque_nm)
             rows[name].append((t, ref[0], ref[1], ref[2], x[0], x[1], x[2], x[3],
                                y.motor_angle_rad, y.nozzle_angle_rad, out.torque_nm, applied,
-                               loop.plant.friction_nm(x), loop.plant.transmitted_torque_nm(x),
-                               loop.disturbance_nm))
+                               loop.disturbance_nm, loop.plant.at_stop))
             inner[name].append(out.internals)
             if record_adaptive:
                 adapt[name].append(ctrl.adaptive_parameters)
@@ -228,17 +223,20 @@ def simulate(configs: dict[str, ChannelConfig], *, controller: str = 'smc',
     channels = {}
     for c, name in enumerate(names):
         cfg = configs[name]
-        a = np.array(rows[name], dtype=float)
+        plant = loops[c].plant
+        a = np.array(rows[name], dtype=float).reshape(-1, 14)
         ins = np.array(inner[name], dtype=float).reshape(len(a), len(INTERNAL_NAMES))
         channels[name] = ChannelRun(
             name=name, t=a[:, 0], ref=a[:, 1:4], state=a[:, 4:8], measured=a[:, 8:10],
-            command_nm=a[:, 10], applied_nm=a[:, 11], friction_nm=a[:, 12],
-            shaft_torque_nm=a[:, 13], disturbance_nm=a[:, 14],
+            command_nm=a[:, 10], applied_nm=a[:, 11], disturbance_nm=a[:, 12],
+            at_stop=a[:, 13], friction_nm=plant.friction_nm(a[:, 4:8].T),
+            shaft_torque_nm=plant.transmitted_torque_nm(a[:, 4:8].T),
             internals={key: ins[:, i] for i, key in enumerate(INTERNAL_NAMES)},
             adaptive=np.array(adapt[name], dtype=float) if record_adaptive else np.zeros((0, 0)),
             torque_constant_nm_per_a=cfg.actuator.torque_constant_nm_per_a,
             torque_limit_nm=cfg.actuator.torque_limit_nm,
             nozzle_limit_rad=cfg.actuator.nozzle_limit_rad,
+            moment_arm_m=cfg.actuator.moment_arm_m,
             reference_profile=cfg.reference.profile,
             reference_amplitude_rad=cfg.reference.amplitude_rad,
             reference_start_s=cfg.reference.start_s,
@@ -246,6 +244,6 @@ def simulate(configs: dict[str, ChannelConfig], *, controller: str = 'smc',
     return SimResult(scenario=scenario, controller=controller, rate_hz=rate_hz,
                      sensors=configs[names[0]].sensors.model, seed=seed,
                      duration_s=duration_s, channels=channels, wall_time_s=wall,
-                     controller_time_s=t_ctrl, diverged=diverged,
+                     diverged=diverged,
                      meta={'warnings': messages, 'autopilot_rate_hz': autopilot_rate_hz,
                            'substeps': substeps, 'delay_samples': delay_samples})

@@ -1,0 +1,100 @@
+"""Parameters: Table II defaults, YAML loading and the refusal of bad values."""
+
+import math
+
+from hypothesis import given, settings, strategies as st
+import pytest
+
+from tvc_core.model import Derived
+from tvc_core.params import (ActuatorParams, ChannelConfig, ParameterError, describe,
+                             from_mapping, load_yaml, SmcGains)
+
+
+def test_table_ii_defaults_and_derived_constants():
+    p = ActuatorParams()
+    d = Derived.of(p)
+    assert p.motor_inertia_kg_m2 == pytest.approx(1.78e-5)
+    assert d.N == pytest.approx(1.0864e-3, rel=1e-4)            # MODEL.md
+    assert d.Hm == pytest.approx(3.1831e-4, rel=1e-4)
+    assert p.torque_limit_nm == pytest.approx(1.5)               # 20 A x 0.075 N m/A
+    assert p.nozzle_limit_rad == pytest.approx(math.radians(10.0))
+
+
+def write(tmp_path, text):
+    f = tmp_path / 'params.yaml'
+    f.write_text(text)
+    return str(f)
+
+
+def test_yaml_overrides_nested_values(tmp_path):
+    cfg = load_yaml(write(tmp_path, 'actuator:\n  nozzle_stiffness_nm_per_rad: 0.0\n'
+                                    'smc:\n  k: 25\n'))
+    assert cfg.actuator.nozzle_stiffness_nm_per_rad == 0.0
+    assert cfg.smc.k == 25.0 and isinstance(cfg.smc.k, float)
+    assert cfg.actuator.motor_inertia_kg_m2 == ActuatorParams().motor_inertia_kg_m2
+
+
+@pytest.mark.parametrize('text, key, why', [
+    ('actuator:\n  motor_inertia_kg_m2:\n', 'actuator.motor_inertia_kg_m2', 'missing value'),
+    ('actuator:\n  motor_inertia_kg_m2: .nan\n', 'actuator.motor_inertia_kg_m2', 'not finite'),
+    ('actuator:\n  shaft_stiffness_n_per_m: .inf\n', 'actuator.shaft_stiffness_n_per_m',
+     'not finite'),
+    ('actuator:\n  nozzle_inertia_kg_m2: -9.2\n', 'actuator.nozzle_inertia_kg_m2',
+     'out of range'),
+    ('smc:\n  eta: fast\n', 'smc.eta', 'expected a number'),
+    ('smc:\n  eta: true\n', 'smc.eta', 'expected a number'),
+    ('smc:\n  fuzzy_sets: 5.5\n', 'smc.fuzzy_sets', 'expected an integer'),
+    ('sensors:\n  model: perfect\n', 'sensors.model', 'not allowed'),
+    ('smc:\n  kk: 3\n', 'smc.kk', 'unknown parameter'),
+    ('smc: 3\n', 'smc', 'expected a mapping'),
+])
+def test_bad_values_are_refused_with_key_value_and_range(tmp_path, text, key, why):
+    with pytest.raises(ParameterError) as info:
+        load_yaml(write(tmp_path, text))
+    msg = str(info.value)
+    assert '\n' not in msg
+    assert key in msg and why in msg
+    if why not in ('unknown parameter', 'expected a mapping'):
+        assert 'allowed' in msg
+
+
+def test_range_message_names_the_interval(tmp_path):
+    with pytest.raises(ParameterError, match=r'actuator\.motor_inertia_kg_m2 = -1\.0: out of '
+                       r'range; allowed \(0, 1\] kg m\^2'):
+        load_yaml(write(tmp_path, 'actuator:\n  motor_inertia_kg_m2: -1.0\n'))
+
+
+def test_cross_parameter_rules(tmp_path):
+    with pytest.raises(ParameterError, match='end_s'):
+        load_yaml(write(tmp_path, 'disturbance:\n  start_s: 5\n  end_s: 1\n'))
+    with pytest.raises(ParameterError, match='transducer_range_rad'):
+        load_yaml(write(tmp_path, 'sensors:\n  transducer_range_rad: 0.1\n'))
+
+
+def test_unreadable_and_invalid_yaml(tmp_path):
+    with pytest.raises(ParameterError, match='cannot read'):
+        load_yaml(str(tmp_path / 'nope.yaml'))
+    with pytest.raises(ParameterError, match='not valid YAML'):
+        load_yaml(write(tmp_path, 'smc: [1, 2\n'))
+
+
+def test_every_parameter_has_unit_description_and_range():
+    for name, f in describe(ChannelConfig):
+        meta = f.metadata
+        assert meta['description'], name
+        assert 'unit' in meta, name
+        if f.type in ('float', 'int') and not meta.get('choices'):
+            assert meta['low'] is not None and meta['high'] is not None, name
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers(),
+                 st.text(max_size=5), st.booleans(), st.none(), st.lists(st.integers())))
+def test_fuzz_smc_gain(value):
+    """Any value for a gain is either accepted as a float in range or refused by name."""
+    try:
+        g = from_mapping(SmcGains, {'eta': value})
+    except ParameterError as exc:
+        assert str(exc).startswith('eta')
+    else:
+        assert isinstance(g.eta, float) and 0.0 < g.eta <= 1e5 and math.isfinite(g.eta)
