@@ -124,7 +124,7 @@ def topic(name: str) -> TopicSpec:
 
 
 def qos_dict(q: QosSpec) -> dict:
-    """The QoS profile in rosbag2's offered_qos_profiles form (rmw enum values, Jazzy)."""
+    """The QoS profile with the rmw enum integers (bag.py writes the v9 names from it)."""
     never = {'sec': 9223372036, 'nsec': 854775807}     # rmw's "infinite" duration
     return {
         'history': {'keep_last': 1, 'keep_all': 2}[q.history],

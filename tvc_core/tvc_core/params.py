@@ -191,12 +191,25 @@ class ReferenceParams:
 
 @dataclass(frozen=True)
 class SupervisorParams:
-    """Fault detection of the controller (see issue 4)."""
+    """Fault detection of the controller: when to stop trusting its inputs (issue #4)."""
 
-    sensor_timeout_periods: int = _p(5, 'periods', 'controller periods without a sensor '
+    sensor_timeout_periods: int = _p(5, 'periods', 'controller periods without a fresh sensor '
                                      'sample before the safe state', 1, 10000)
-    reference_timeout_s: float = _p(0.5, 's', 'age of the last reference after which the '
-                                    'controller holds its position', 0.0, 60.0, low_open=True)
+    reference_timeout_s: float = _p(0.5, 's', 'age of the last valid reference after which the '
+                                    'controller holds the nozzle where it is', 0.0, 60.0,
+                                    low_open=True)
+    max_reference_rate_rad_s: float = _p(1.0, 'rad/s', 'reference rates beyond this are '
+                                         'clamped (what the actuator can follow)', 0.0, 100.0,
+                                         low_open=True)
+    max_reference_accel_rad_s2: float = _p(100.0, 'rad/s^2', 'reference accelerations beyond '
+                                           'this are clamped', 0.0, 1e5, low_open=True)
+    max_motor_rate_rad_s: float = _p(5000.0, 'rad/s', 'an encoder step implying a faster '
+                                     'motor than this is a fault', 0.0, 1e5, low_open=True)
+    max_disagreement_rad: float = _p(0.0035, 'rad', 'nozzle transducer and motor encoder '
+                                     'disagreeing by more (nozzle angle) is a fault', 0.0, 1.0,
+                                     low_open=True)
+    frozen_samples: int = _p(50, 'samples', 'identical transducer readings in a row that mean a '
+                             'frozen sensor (its noise moves a live one)', 2, 100000)
 
 
 @dataclass(frozen=True)
@@ -209,6 +222,7 @@ class ChannelConfig:
     smc: SmcGains = field(default_factory=SmcGains)
     pid: PidGains = field(default_factory=PidGains)
     reference: ReferenceParams = field(default_factory=ReferenceParams)
+    supervisor: SupervisorParams = field(default_factory=SupervisorParams)
 
 
 # --- validation -------------------------------------------------------------------------------

@@ -27,7 +27,7 @@ from .reference import Profile, ReferenceSample
 from .sensors import ChannelSensors, sensor_seeds
 
 __all__ = ['CONTROLLERS', 'ChannelRun', 'SimResult', 'make_controller', 'simulate',
-           'ChannelLoop', 'decimation']
+           'ChannelLoop', 'decimation', 'period_ns', 'reference_at']
 
 CONTROLLERS = ('smc', 'smc-sign', 'pid', 'smc-literal')
 
@@ -48,6 +48,22 @@ def make_controller(kind: str, cfg: ChannelConfig, period_s: float,
         return PaperLiteralController(cfg.actuator, literal_gains or PaperGains.continuous(),
                                       period_s)
     raise ValueError(f'controller {kind!r}: not one of {", ".join(CONTROLLERS)}')
+
+
+def period_ns(period_s: float) -> int:
+    """A sample period in integer nanoseconds (all stamps of the suite are integer ns)."""
+    ns = int(round(period_s * 1e9))
+    if ns <= 0:
+        raise ParameterError(f'period {period_s!r} s: must be at least 1 ns')
+    return ns
+
+
+def reference_at(sample: ReferenceSample, t: float, limit_rad: float) -> tuple:
+    """The reference at ``t``: ``sample`` extrapolated, never beyond +-``limit_rad``."""
+    ref = sample.at(t)
+    if ref[0] > limit_rad or ref[0] < -limit_rad:
+        return (math.copysign(limit_rad, ref[0]), 0.0, 0.0)
+    return ref
 
 
 def decimation(loop_rate_hz: float, rate_hz: float, what: str) -> int:
@@ -75,6 +91,7 @@ class ChannelLoop:
     def __init__(self, cfg: ChannelConfig, period_s: float, seed: int, substeps: int = 64,
                  delay_samples: int = 1) -> None:
         self.cfg = cfg
+        self.period_ns = period_ns(period_s)
         self.T = period_s
         self.plant = ChannelPlant(cfg.actuator, period_s, substeps)
         self.sensors = ChannelSensors(cfg.sensors, seed)
@@ -85,8 +102,12 @@ class ChannelLoop:
         self.sample = None
 
     @property
+    def time_ns(self) -> int:
+        return self.k * self.period_ns
+
+    @property
     def time_s(self) -> float:
-        return self.k * self.T
+        return self.k * self.period_ns * 1e-9
 
     def measure(self):
         """Sensor sample at the current time (held between samples of a slower sensor)."""
@@ -94,15 +115,21 @@ class ChannelLoop:
             self.sample = self.sensors.sample(self.time_s, self.plant.x)
         return self.sample
 
-    def advance(self, command_nm: float) -> float:
-        """Queue ``command_nm``, integrate one sample with the command due now; return it."""
+    def advance(self, command_nm: float, time_s: float | None = None) -> float:
+        """Queue ``command_nm``, integrate one sample with the command due now; return it.
+
+        The disturbance is evaluated at mid-interval of the plant's own time, or of
+        ``time_s`` (the scenario time of this sample) when the caller keeps another clock.
+        """
         pend = self.pending
         if pend:
             pend.append(command_nm)
             applied = pend.pop(0)
         else:
             applied = command_nm
-        w = disturbance_torque(self.time_s + 0.5 * self.T, self.cfg.disturbance)
+        t_mid = ((self.k + 0.5) * self.period_ns * 1e-9 if time_s is None
+                 else time_s + 0.5 * self.T)
+        w = disturbance_torque(t_mid, self.cfg.disturbance)
         self.disturbance_nm = w
         self.plant.step(applied, w)
         self.k += 1
@@ -179,34 +206,32 @@ def simulate(configs: dict[str, ChannelConfig], *, controller: str = 'smc',
     ap_every = decimation(rate_hz, autopilot_rate_hz, 'autopilot_rate_hz')
     seeds = sensor_seeds(seed, len(configs))
     names = list(configs)
+    from .supervisor import ChannelController
     loops, ctrls, profiles = [], [], []
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter('always')
         for name, sd in zip(names, seeds):
             cfg = configs[name]
             loops.append(ChannelLoop(cfg, T, sd, substeps, delay_samples))
-            ctrls.append(make_controller(controller, cfg, T, literal_gains, delay_samples))
+            ctrls.append(ChannelController(controller, cfg, T, literal_gains, delay_samples))
             profiles.append(Profile(cfg.reference, cfg.actuator.nozzle_limit_rad))
     messages = [str(w.message) for w in caught]
     rows = {name: [] for name in names}
     inner = {name: [] for name in names}
     adapt = {name: [] for name in names}
-    ref_samples: list[ReferenceSample | None] = [None] * len(names)
     diverged = ''
     wall0 = _time.perf_counter()
     steps = list(zip(names, loops, ctrls, profiles, range(len(names))))
+    step_ns = period_ns(T)
     for k in range(n):
-        t = k * T
+        t = k * step_ns * 1e-9
         for name, loop, ctrl, profile, c in steps:
             if k % ap_every == 0:
-                ref_samples[c] = profile(t)
-            ref = ref_samples[c].at(t)
-            lim = profile.limit_rad
-            if ref[0] > lim or ref[0] < -lim:     # extrapolation never leaves the limits
-                ref = (math.copysign(lim, ref[0]), 0.0, 0.0)
+                ctrl.set_reference(profile(t))
             y = loop.measure()
             x = loop.plant.x
-            out = ctrl.update(y, ref)
+            out = ctrl.step(y)
+            ref = ctrl.last_reference
             applied = loop.advance(out.torque_nm)
             rows[name].append((t, ref[0], ref[1], ref[2], x[0], x[1], x[2], x[3],
                                y.motor_angle_rad, y.nozzle_angle_rad, out.torque_nm, applied,

@@ -1,0 +1,1673 @@
+r"""rosbag2 (ROS 2 Jazzy, storage ``mcap``) bags written and read without ROS.
+
+:class:`BagWriter` writes a bag the way ``ros2 bag record -s mcap`` does in Jazzy, so that
+``ros2 bag info``/``play``, Foxglove and PlotJuggler open it; :class:`BagReader` reads such bags
+(ours or rosbag2's), including the MCAP of a recorder that was killed; :func:`reindex` rebuilds
+``metadata.yaml`` and repairs a truncated MCAP. Nothing here imports rclpy.
+
+The format, and where each convention comes from (ros2/rosbag2, jazzy; foxglove/mcap):
+
+Bag directory -- ``rosbag2_cpp/src/rosbag2_cpp/writers/sequential_writer.cpp``
+    ``<dir>/<dirname>_0.mcap`` (``format_storage_uri``: ``<dirname>_<n>``; the plugin appends
+    ``.mcap``) and ``<dir>/metadata.yaml``, written once, on close. ``init_metadata`` starts
+    ``starting_time`` at ``nanoseconds::max()`` (kept when no message arrives) and ``duration``
+    at 0; ``relative_file_paths`` and ``files[].path`` hold the file name without the directory;
+    ``ros_distro`` is ``$ROS_DISTRO``. The writer also stores the metadata inside the MCAP
+    (``storage_->update_metadata``) once on open and once on close.
+
+``metadata.yaml`` -- ``rosbag2_storage/include/rosbag2_storage/yaml.hpp``, ``metadata_io.cpp``
+    One map ``rosbag2_bagfile_information`` with, in this order: ``version`` (9 in Jazzy),
+    ``storage_identifier`` (``mcap``), ``duration: {nanoseconds}``, ``starting_time:
+    {nanoseconds_since_epoch}``, ``message_count``, ``topics_with_message_count`` (a sequence of
+    ``{topic_metadata: {name, type, serialization_format, offered_qos_profiles,
+    type_description_hash}, message_count}``), ``compression_format`` and ``compression_mode``
+    (both ``""``: MCAP chunk compression is not rosbag2 compression), ``relative_file_paths``,
+    ``files: [{path, starting_time, duration, message_count}]``, ``custom_data`` (``~`` when
+    empty) and ``ros_distro``. It is emitted by yaml-cpp (block style, sequences indented two
+    spaces under their key, empty sequences as ``[]``, no trailing newline); :func:`_dump_yaml`
+    reproduces that layout.
+
+QoS -- ``rosbag2_storage/src/rosbag2_storage/qos.cpp`` (PR ros2/rosbag2#1476, metadata v9)
+    A profile is ``history, depth, reliability, durability, deadline, lifespan, liveliness,
+    liveliness_lease_duration, avoid_ros_namespace_conventions``; from version 9 the policies
+    are the rmw names (``rmw_qos_*_policy_to_str``: ``keep_last``, ``best_effort``,
+    ``transient_local``, ``automatic`` ...) rather than enum integers, durations are
+    ``{sec, nsec}`` (rmw's infinite one is ``{9223372036, 854775807}``, ``rmw/time.h``).
+    In ``metadata.yaml`` (v9) ``offered_qos_profiles`` is a YAML *sequence*; in the MCAP channel
+    metadata it is the *string* ``YAML::Dump`` of the same sequence
+    (``serialize_rclcpp_qos_vector``), see :func:`offered_qos_profiles_yaml`. Readers accept the
+    older integer form too (``convert<rclcpp::QoS>::decode`` auto-detects it).
+    :func:`tvc_core.interface.qos_dict` gives the profile with the rmw enum integers (the v8
+    form); this module turns those into the v9 names.
+
+MCAP -- ``rosbag2_storage_mcap/src/mcap_storage.cpp``, mcap ``docs/specification/profiles/ros2.md``
+    Header profile ``ros2``. One Schema per message type: name ``pkg/msg/Type``, encoding
+    ``ros2msg``, data the full message definition (below). One Channel per topic: message
+    encoding ``cdr`` (the topic's serialization format), metadata ``offered_qos_profiles`` (the
+    YAML string) and ``topic_type_hash`` (``RIHS01_...``). Message ``log_time`` = receive time,
+    ``publish_time`` = send time, integer nanoseconds. A Metadata record named ``rosbag2`` holds
+    ``serialized_metadata``: ``YAML::Dump`` of the bag metadata (the map without the
+    ``rosbag2_bagfile_information`` key); rosbag2 takes the last one. Chunks here are zstd
+    compressed, with CRCs, message indexes, chunk indexes, statistics and summary offsets
+    (mcap's Python writer, ``mcap/writer.py``).
+
+Message definitions -- ``local_message_definition_source.cpp`` (``rosbag2_cpp/src/...``)
+    The text of ``<share>/<pkg>/msg/<Type>.msg``; then, for each dependency not yet written
+    (field types found by the regex ``(?:^|\n)\s*([a-zA-Z0-9_/]+)(?:\[[^\]]*\])?\s+`` that
+    are not primitives, ``Type`` meaning ``<same pkg>/Type``, taken in sorted order, depth
+    first, at most 50 deep) ``"\n"``, a line of 80 ``=``, ``MSG: pkg/Type`` and that type's
+    text, recursively. The share directory of a package is looked for under each prefix of
+    ``AMENT_PREFIX_PATH``, then through ``ament_index_python``, then under ``sys.prefix``; the
+    type hash is ``type_hashes[0].hash_string`` of the ``<Type>.json`` beside the ``.msg``
+    (``rosidl_generator_type_description``). Where no share directory has the type, a bundled
+    copy in ``tvc_core/msg_defs/`` (written by :func:`write_bundled_definitions`) is used.
+    Unlike rosbag2 there is no fallback to ``.idl`` files.
+
+Where this writer knowingly differs from ``ros2 bag record -s mcap`` (none of it changes how
+the bag reads): chunks are zstd-compressed with CRCs (rosbag2 writes uncompressed chunks without
+CRCs unless ``--storage-preset-profile zstd_fast``/``zstd_small`` or a storage config asks
+otherwise); the header's library string names this module; ``duration`` is the true span of the
+log times (rosbag2 updates it incrementally, which can undercount out-of-order messages);
+``ros_distro`` is a parameter, not ``$ROS_DISTRO``; topics keep the order they were added.
+
+Crash safety: the writer ends a chunk when it holds ``chunk_size`` bytes or spans
+``chunk_duration_ns`` of log time, and hands each finished chunk (and its message index) to the
+operating system at once, so a recorder killed with SIGKILL leaves an MCAP whose complete chunks
+all read back (:attr:`BagReader.truncated` is then True and ``metadata.yaml`` is missing);
+:func:`reindex` (``tvc bag reindex DIR``) rewrites such a file with a proper summary.
+
+Every failure raises :class:`BagError` with a one-line message; problems a reader can live with
+(truncation, a missing or disagreeing ``metadata.yaml``, a schema that cannot be decoded) are
+listed in :attr:`BagReader.problems` and issued as :class:`BagWarning`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Iterator, Mapping, Sequence
+import dataclasses
+from dataclasses import dataclass
+import functools
+import heapq
+import importlib.resources
+import io
+import json
+import os
+from pathlib import Path
+import re
+import struct
+import sys
+from typing import Any
+import warnings
+import zlib
+
+from mcap.data_stream import ReadDataStream
+from mcap.exceptions import EndOfFile, McapError
+from mcap.records import (AttachmentIndex, Channel, Chunk, ChunkIndex, DataEnd, Footer, Header,
+                          Message, Metadata, MetadataIndex, Schema, Statistics, SummaryOffset)
+from mcap.stream_reader import breakup_chunk, StreamReader
+from mcap.writer import CompressionType, IndexType, LIBRARY_IDENTIFIER, Writer as _McapWriter
+from mcap_ros2._dynamic import serialize_dynamic
+from mcap_ros2.decoder import DecoderFactory
+import numpy as np
+import yaml
+
+from .interface import qos_dict, QosSpec
+
+__all__ = ['BagError', 'BagWarning', 'BagWriter', 'BagReader', 'TopicInfo', 'BagMessage',
+           'DecodedBagMessage', 'reindex', 'message_definition', 'offered_qos_profiles',
+           'offered_qos_profiles_yaml', 'write_bundled_definitions', 'joint_state_arrays',
+           'METADATA_VERSION', 'SUITE_TYPES', 'DEFAULT_CHUNK_SIZE', 'DEFAULT_CHUNK_DURATION_NS']
+
+METADATA_VERSION = 9
+METADATA_FILE = 'metadata.yaml'
+STORAGE_IDENTIFIER = 'mcap'
+PROFILE = 'ros2'
+SCHEMA_ENCODING = 'ros2msg'
+ROSBAG2_METADATA_RECORD = 'rosbag2'
+NANOSECONDS_MAX = 2 ** 63 - 1          # std::chrono::nanoseconds::max(), the empty bag's start
+# ~5,000 msg/s of 100-500 B is 0.6-2.7 MB/s of records: 512 KiB chunks or one second of log
+# time, whichever comes first, keep what a SIGKILL can lose under about a second.
+DEFAULT_CHUNK_SIZE = 512 * 1024
+DEFAULT_CHUNK_DURATION_NS = 1_000_000_000
+SUITE_TYPES = ('sensor_msgs/msg/JointState', 'trajectory_msgs/msg/JointTrajectory',
+               'diagnostic_msgs/msg/DiagnosticArray', 'rosgraph_msgs/msg/Clock',
+               'std_msgs/msg/String', 'rcl_interfaces/msg/Log')
+
+_MAGIC = b'\x89MCAP0\r\n'
+_FOOTER_LENGTH = 9 + 20                 # opcode, length, summary_start, summary_offset, crc
+_LIBRARY = f'tvc_core.bag ({LIBRARY_IDENTIFIER})'
+_REINDEX_HINT = 'run `tvc bag reindex {dir}`'
+
+
+class BagError(ValueError):
+    """A bag cannot be written or read; the message is one line saying what and how to fix it."""
+
+    def __init__(self, message: object) -> None:
+        super().__init__(' '.join(str(message).split()))
+
+
+class BagWarning(UserWarning):
+    """A bag reads, but something is off (truncated file, stale or missing metadata.yaml)."""
+
+
+# --------------------------------------------------------------------------------------------
+# Message definitions (rosbag2_cpp LocalMessageDefinitionSource)
+# --------------------------------------------------------------------------------------------
+
+_MSG_FIELD_TYPE = re.compile(r'(?:^|\n)\s*([a-zA-Z0-9_/]+)(?:\[[^\]]*\])?\s+')
+_PRIMITIVE_TYPES = frozenset({'bool', 'byte', 'char', 'float32', 'float64', 'int8', 'uint8',
+                              'int16', 'uint16', 'int32', 'uint32', 'int64', 'uint64', 'string'})
+_ROS_NAME = r'[a-zA-Z][a-zA-Z0-9_]*'
+_TYPE_NAME = re.compile(rf'^({_ROS_NAME})/(?:({_ROS_NAME})/)?({_ROS_NAME})$')
+_DELIMITER = '=' * 80 + '\n'
+_MAX_RECURSION_DEPTH = 50
+_BUNDLE_DIR = 'msg_defs'
+
+
+def _split_type(type_name: str) -> tuple[str, str, str]:
+    """('pkg', 'msg', 'Type') of 'pkg/msg/Type' or 'pkg/Type'."""
+    match = _TYPE_NAME.match(type_name)
+    if match is None:
+        raise BagError(f'invalid ROS type name {type_name!r}: expected pkg/msg/Type')
+    return match.group(1), match.group(2) or 'msg', match.group(3)
+
+
+def _ament_prefixes() -> list[Path]:
+    """The install prefixes of AMENT_PREFIX_PATH, in order."""
+    return [Path(p) for p in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
+
+
+def _find_package_share(package: str) -> Path | None:
+    """The share directory of ``package``: AMENT_PREFIX_PATH, the ament index, sys.prefix."""
+    for prefix in _ament_prefixes():
+        if (prefix / 'share' / package).is_dir():
+            return prefix / 'share' / package
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        return Path(get_package_share_directory(package))
+    except Exception:       # not installed, AMENT_PREFIX_PATH unset, or package unknown
+        pass
+    fallback = Path(sys.prefix) / 'share' / package
+    return fallback if fallback.is_dir() else None
+
+
+def _msg_dependencies(text: str, package: str) -> set[str]:
+    """Non-primitive field types of a .msg text, as rosbag2's regex finds them."""
+    deps = set()
+    for match in _MSG_FIELD_TYPE.finditer(text):
+        name = match.group(1)
+        if name in _PRIMITIVE_TYPES:
+            continue
+        deps.add(name if '/' in name else f'{package}/{name}')
+    return deps
+
+
+class _NotInstalled(Exception):
+    """A .msg file is in no share directory."""
+
+
+def _installed_msg(type_name: str) -> tuple[str, Path]:
+    package, namespace, name = _split_type(type_name)
+    share = _find_package_share(package)
+    path = share / namespace / f'{name}.msg' if share is not None else None
+    if path is None or not path.is_file():
+        raise _NotInstalled(f'{package}/{namespace}/{name}.msg')
+    return path.read_text(encoding='utf-8'), path
+
+
+def _installed_full_text(root: str) -> str:
+    """The concatenated definition of ``root`` from the installed .msg files."""
+    seen: set[str] = set()
+    cache: dict[str, tuple[str, set[str]]] = {}
+
+    def load(type_name: str) -> tuple[str, set[str]]:
+        if type_name not in cache:
+            text, _ = _installed_msg(type_name)
+            cache[type_name] = (text, _msg_dependencies(text, _split_type(type_name)[0]))
+        return cache[type_name]
+
+    def append(type_name: str, depth: int) -> str:
+        if depth <= 0:
+            raise BagError(f'reached the maximum recursion depth resolving {root}')
+        text, deps = load(type_name)
+        result = text
+        for dep in sorted(deps):
+            if dep not in seen:
+                seen.add(dep)
+                result += '\n' + _DELIMITER + f'MSG: {dep}\n' + append(dep, depth - 1)
+        return result
+
+    return append(root, _MAX_RECURSION_DEPTH)
+
+
+def _installed_type_hash(type_name: str) -> str:
+    _, path = _installed_msg(type_name)
+    try:
+        hashes = json.loads(path.with_suffix('.json').read_text(encoding='utf-8'))['type_hashes']
+        package, namespace, name = _split_type(type_name)
+        for entry in hashes:
+            if entry.get('type_name') == f'{package}/{namespace}/{name}':
+                return str(entry['hash_string'])
+        return str(hashes[0]['hash_string'])
+    except (OSError, ValueError, KeyError, IndexError, TypeError):
+        return ''
+
+
+def _bundle_name(type_name: str) -> str:
+    package, namespace, name = _split_type(type_name)
+    return f'{package}__{namespace}__{name}'
+
+
+def _bundled_definition(type_name: str) -> tuple[str, str] | None:
+    base = importlib.resources.files(__package__ or 'tvc_core').joinpath(_BUNDLE_DIR)
+    stem = _bundle_name(type_name)
+    try:
+        text = base.joinpath(f'{stem}.msg').read_bytes().decode('utf-8')
+    except (OSError, FileNotFoundError):
+        return None
+    try:
+        type_hash = base.joinpath(f'{stem}.hash').read_text(encoding='utf-8').strip()
+    except (OSError, FileNotFoundError):
+        type_hash = ''
+    return text, type_hash
+
+
+@functools.lru_cache(maxsize=None)
+def message_definition(type_name: str) -> tuple[str, str]:
+    """The full ``ros2msg`` definition and the type hash of a message type.
+
+    Parameters
+    ----------
+    type_name : str
+        ``pkg/msg/Type`` (or ``pkg/Type``).
+
+    Returns
+    -------
+    tuple of str
+        The concatenated definition rosbag2 stores as the MCAP schema, and the ``RIHS01_...``
+        type hash (``''`` when no ``.json`` gives it).
+
+    Raises
+    ------
+    BagError
+        When neither the installed share directories nor the bundled copies have the type.
+    """
+    try:
+        return _installed_full_text(type_name), _installed_type_hash(type_name)
+    except _NotInstalled as missing:
+        bundled = _bundled_definition(type_name)
+        if bundled is not None:
+            return bundled
+        raise BagError(
+            f'no message definition for {type_name}: {missing} is not under AMENT_PREFIX_PATH, '
+            f'the ament index or {sys.prefix}/share and not bundled in tvc_core/msg_defs; '
+            'source the ROS 2 setup or install the message package') from None
+
+
+def write_bundled_definitions(out_dir: str | os.PathLike[str] | None = None, *,
+                              types: Iterable[str] = SUITE_TYPES) -> list[Path]:
+    """Write the fallback definitions of ``types`` from the installed ``.msg`` files.
+
+    One ``<pkg>__msg__<Type>.msg`` (the concatenated definition) and one ``.hash`` (the type
+    hash) per type, into ``out_dir`` (default ``tvc_core/msg_defs`` beside this module).
+
+    Returns
+    -------
+    list of pathlib.Path
+        The files written.
+    """
+    target = Path(out_dir) if out_dir is not None else Path(__file__).with_name(_BUNDLE_DIR)
+    target.mkdir(parents=True, exist_ok=True)
+    written = []
+    for type_name in types:
+        try:
+            text, type_hash = _installed_full_text(type_name), _installed_type_hash(type_name)
+        except _NotInstalled as missing:
+            raise BagError(f'cannot bundle {type_name}: {missing} is not installed') from None
+        stem = _bundle_name(type_name)
+        for suffix, content in (('.msg', text), ('.hash', type_hash + '\n')):
+            path = target / f'{stem}{suffix}'
+            path.write_bytes(content.encode('utf-8'))
+            written.append(path)
+    return written
+
+
+# --------------------------------------------------------------------------------------------
+# QoS (rosbag2_storage qos.cpp, metadata version 9)
+# --------------------------------------------------------------------------------------------
+
+# rmw enum values (rmw/types.h) -> rmw_qos_*_policy_to_str names; 'unknown' as rosbag2 writes it.
+_POLICY_NAMES = {
+    'history': {0: 'system_default', 1: 'keep_last', 2: 'keep_all', 3: 'unknown'},
+    'reliability': {0: 'system_default', 1: 'reliable', 2: 'best_effort', 3: 'unknown',
+                    4: 'best_available'},
+    'durability': {0: 'system_default', 1: 'transient_local', 2: 'volatile', 3: 'unknown',
+                   4: 'best_available'},
+    'liveliness': {0: 'system_default', 1: 'automatic', 2: 'manual_by_node',
+                   3: 'manual_by_topic', 4: 'unknown', 5: 'best_available'},
+}
+_QOS_KEYS = ('history', 'depth', 'reliability', 'durability', 'deadline', 'lifespan',
+             'liveliness', 'liveliness_lease_duration', 'avoid_ros_namespace_conventions')
+_DURATION_KEYS = ('deadline', 'lifespan', 'liveliness_lease_duration')
+
+
+def _as_spec_list(qos: QosSpec | Iterable[QosSpec] | None) -> list[QosSpec]:
+    if qos is None:
+        return []
+    if isinstance(qos, QosSpec):
+        return [qos]
+    specs = list(qos)
+    for spec in specs:
+        if not isinstance(spec, QosSpec):
+            raise BagError(f'QoS must be tvc_core.interface.QosSpec, got {type(spec).__name__}')
+    return specs
+
+
+def _normalize_profile(profile: Mapping[str, Any]) -> dict[str, Any]:
+    """A QoS profile in the v9 form: policy names, not integers, keys in rosbag2's order."""
+    out: dict[str, Any] = {}
+    for key in _QOS_KEYS:
+        value = profile.get(key)
+        if key in _POLICY_NAMES:
+            if isinstance(value, bool) or value is None:
+                value = 'system_default'
+            elif isinstance(value, int):
+                value = _POLICY_NAMES[key].get(value, 'unknown')
+            else:
+                value = str(value)
+        elif key in _DURATION_KEYS:
+            value = value if isinstance(value, Mapping) else {}
+            value = {'sec': int(value.get('sec', 0)), 'nsec': int(value.get('nsec', 0))}
+        elif key == 'depth':
+            value = int(value or 0)
+        else:
+            value = bool(value)
+        out[key] = value
+    return out
+
+
+def offered_qos_profiles(qos: QosSpec | Iterable[QosSpec] | None) -> list[dict[str, Any]]:
+    """The QoS profiles as rosbag2 Jazzy stores them in ``metadata.yaml`` (v9 mappings)."""
+    return [_normalize_profile(qos_dict(spec)) for spec in _as_spec_list(qos)]
+
+
+def offered_qos_profiles_yaml(qos_specs: QosSpec | Iterable[QosSpec] | None) -> str:
+    r"""The ``offered_qos_profiles`` string of an MCAP channel, as rosbag2 Jazzy writes it.
+
+    Parameters
+    ----------
+    qos_specs : QosSpec or iterable of QosSpec or None
+        The publishers' offered profiles (one per publisher).
+
+    Returns
+    -------
+    str
+        ``YAML::Dump`` of the profile sequence (``serialize_rclcpp_qos_vector``, version 9),
+        e.g. ``'- history: keep_last\n  depth: 5\n  reliability: best_effort\n...'``;
+        ``'[]'`` for none.
+    """
+    return _dump_yaml(offered_qos_profiles(qos_specs))
+
+
+def _parse_qos_yaml(text: str) -> list[dict[str, Any]]:
+    """Profiles of an ``offered_qos_profiles`` string (v9 names or the older integers)."""
+    if not text.strip():
+        return []
+    loaded = yaml.safe_load(text)
+    if not isinstance(loaded, list) or not all(isinstance(p, Mapping) for p in loaded):
+        raise ValueError('offered_qos_profiles is not a sequence of QoS mappings')
+    return [_normalize_profile(p) for p in loaded]
+
+
+# --------------------------------------------------------------------------------------------
+# yaml-cpp style emitter
+# --------------------------------------------------------------------------------------------
+
+_YAML_INDICATORS = set('-?:,[]{}#&*!|>\'"%@`')
+
+
+def _yaml_scalar(value: Any) -> str:
+    if value is None:
+        return '~'
+    if isinstance(value, bool):
+        return 'true' if value else 'false'
+    if isinstance(value, (int, np.integer)):
+        return str(int(value))
+    if isinstance(value, (float, np.floating)):
+        return repr(float(value))
+    text = str(value)
+    plain = (text and text == text.strip() and text[0] not in _YAML_INDICATORS
+             and '\n' not in text and ': ' not in text and ' #' not in text
+             and not text.endswith(':'))
+    if plain:
+        try:
+            plain = yaml.safe_load(text) == text
+        except yaml.YAMLError:
+            plain = False
+    return text if plain else json.dumps(text, ensure_ascii=False)
+
+
+def _yaml_lines(node: Any, indent: int) -> list[str]:
+    pad = ' ' * indent
+    lines = []
+    if isinstance(node, Mapping):
+        for key, value in node.items():
+            if isinstance(value, (Mapping, list, tuple)) and len(value) > 0:
+                lines.append(f'{pad}{key}:')
+                lines.extend(_yaml_lines(value, indent + 2))
+            elif isinstance(value, (list, tuple)):
+                lines.extend([f'{pad}{key}:', f'{pad}  []'])
+            elif isinstance(value, Mapping):
+                lines.append(f'{pad}{key}: ~')     # yaml-cpp: an empty map node is null
+            else:
+                lines.append(f'{pad}{key}: {_yaml_scalar(value)}')
+    else:
+        for item in node:
+            if isinstance(item, (Mapping, list, tuple)) and len(item) > 0:
+                sub = _yaml_lines(item, indent + 2)
+                lines.append(f'{pad}- {sub[0].lstrip()}')
+                lines.extend(sub[1:])
+            elif isinstance(item, (list, tuple)):
+                lines.append(f'{pad}- []')
+            else:
+                lines.append(f'{pad}- {_yaml_scalar(item)}')
+    return lines
+
+
+def _dump_yaml(node: Any) -> str:
+    """``YAML::Dump`` of a mapping or sequence, in yaml-cpp's block layout."""
+    if isinstance(node, (list, tuple)) and not node:
+        return '[]'
+    if isinstance(node, Mapping) and not node:
+        return '{}'
+    return '\n'.join(_yaml_lines(node, 0))
+
+
+# --------------------------------------------------------------------------------------------
+# Bag metadata
+# --------------------------------------------------------------------------------------------
+
+def _bag_metadata(*, file_name: str, topics: Sequence[tuple[dict[str, Any], int]],
+                  start_ns: int | None, end_ns: int | None, ros_distro: str,
+                  custom_data: Mapping[str, str] | None) -> dict[str, Any]:
+    """``BagMetadata`` as the mapping yaml.hpp encodes (``rosbag2_bagfile_information``)."""
+    count = sum(n for _, n in topics)
+    start = NANOSECONDS_MAX if start_ns is None else int(start_ns)
+    duration = 0 if start_ns is None or end_ns is None else int(end_ns) - int(start_ns)
+    return {
+        'version': METADATA_VERSION,
+        'storage_identifier': STORAGE_IDENTIFIER,
+        'duration': {'nanoseconds': duration},
+        'starting_time': {'nanoseconds_since_epoch': start},
+        'message_count': count,
+        'topics_with_message_count': [{'topic_metadata': dict(meta), 'message_count': int(n)}
+                                      for meta, n in topics],
+        'compression_format': '',
+        'compression_mode': '',
+        'relative_file_paths': [file_name],
+        'files': [{'path': file_name, 'starting_time': {'nanoseconds_since_epoch': start},
+                   'duration': {'nanoseconds': duration}, 'message_count': count}],
+        'custom_data': {str(k): str(v) for k, v in (custom_data or {}).items()},
+        'ros_distro': ros_distro,
+    }
+
+
+def _topic_metadata(name: str, type_name: str, serialization_format: str,
+                    profiles: list[dict[str, Any]], type_hash: str) -> dict[str, Any]:
+    return {'name': name, 'type': type_name, 'serialization_format': serialization_format,
+            'offered_qos_profiles': profiles, 'type_description_hash': type_hash}
+
+
+def _write_metadata_yaml(bag_dir: Path, metadata: Mapping[str, Any]) -> None:
+    text = _dump_yaml({'rosbag2_bagfile_information': metadata})
+    tmp = bag_dir / f'.{METADATA_FILE}.tmp'
+    tmp.write_text(text, encoding='utf-8')
+    os.replace(tmp, bag_dir / METADATA_FILE)
+
+
+# --------------------------------------------------------------------------------------------
+# Writing
+# --------------------------------------------------------------------------------------------
+
+_COMPRESSION = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4,
+                'none': CompressionType.NONE, '': CompressionType.NONE}
+
+
+@dataclass
+class _WriterTopic:
+    name: str
+    type: str
+    serialization_format: str
+    profiles: list[dict[str, Any]]
+    type_hash: str
+    definition: str
+    channel_id: int
+    count: int = 0
+    encoder: Any = None
+
+
+def _plain(value: Any) -> Any:
+    """A message as dicts, lists and Python scalars, the shape serialize_dynamic takes."""
+    if isinstance(value, Mapping):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, (bytearray, memoryview)):
+        return bytes(value)
+    if isinstance(value, (str, bytes, int, float, bool)) or value is None:
+        return value
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {f.name: _plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    slots = [s for cls in type(value).__mro__ for s in getattr(cls, '__slots__', ())]
+    fields = dict(vars(value)) if hasattr(value, '__dict__') else {}
+    fields.update({s: getattr(value, s) for s in slots if hasattr(value, s)})
+    if fields:
+        return {k: _plain(v) for k, v in fields.items() if not k.startswith('_')}
+    return value
+
+
+class BagWriter:
+    """Writes a rosbag2 (Jazzy, mcap) bag directory.
+
+    Parameters
+    ----------
+    bag_dir : str or os.PathLike
+        The bag directory; it must not exist or be empty. The MCAP is ``<dirname>_0.mcap``.
+    compression : {'zstd', 'lz4', 'none'}
+        Chunk compression.
+    chunk_size : int
+        A chunk is finished once its records reach this many (uncompressed) bytes.
+    chunk_duration_ns : int
+        ... or once it spans this much log time. Together they bound what a killed writer loses.
+    ros_distro : str
+        The ``ros_distro`` written to the metadata.
+    custom_data : mapping of str to str, optional
+        rosbag2's ``custom_data`` (``ros2 bag record --custom-data``).
+
+    Examples
+    --------
+    >>> with BagWriter('run1') as bag:                                       # doctest: +SKIP
+    ...     bag.add_topic('/chatter', 'std_msgs/msg/String', RELIABLE)
+    ...     bag.write_message('/chatter', {'data': 'hi'}, log_time_ns=2, publish_time_ns=1)
+    """
+
+    def __init__(self, bag_dir: str | os.PathLike[str], *, compression: str = 'zstd',
+                 chunk_size: int = DEFAULT_CHUNK_SIZE,
+                 chunk_duration_ns: int = DEFAULT_CHUNK_DURATION_NS, ros_distro: str = 'jazzy',
+                 custom_data: Mapping[str, str] | None = None) -> None:
+        self._closed = True            # until the file is open, close() has nothing to do
+        if compression not in _COMPRESSION:
+            raise BagError(f'unknown compression {compression!r}: use zstd, lz4 or none')
+        if chunk_size <= 0 or chunk_duration_ns <= 0:
+            raise BagError('chunk_size and chunk_duration_ns must be positive')
+        self._dir = Path(bag_dir)
+        if self._dir.exists() and (not self._dir.is_dir() or any(self._dir.iterdir())):
+            raise BagError(f'bag directory {self._dir} already exists and is not empty; '
+                           'choose a new name or delete it')
+        try:
+            self._dir.mkdir(parents=True, exist_ok=True)
+            self._file_name = f'{self._dir.resolve().name}_0.mcap'
+            self._path = self._dir / self._file_name
+            self._stream = open(self._path, 'wb')
+        except OSError as exc:
+            raise BagError(f'cannot create bag {self._dir}: {exc.strerror or exc}') from None
+        try:
+            # The chunk policy is ours (see write()): mcap's own size limit never fires.
+            self._mcap = _McapWriter(self._stream, chunk_size=2 ** 62,
+                                     compression=_COMPRESSION[compression],
+                                     index_types=IndexType.ALL, repeat_channels=True,
+                                     repeat_schemas=True, use_chunking=True,
+                                     use_statistics=True, use_summary_offsets=True,
+                                     enable_crcs=True)
+        except McapError as exc:
+            self._stream.close()
+            raise BagError(f'cannot write {compression} chunks: {exc}') from None
+        self._ros_distro = ros_distro
+        self._custom_data = dict(custom_data or {})
+        self._chunk_size = int(chunk_size)
+        self._chunk_duration_ns = int(chunk_duration_ns)
+        self._topics: dict[str, _WriterTopic] = {}
+        self._schema_ids: dict[str, int] = {}
+        self._start_ns: int | None = None
+        self._end_ns: int | None = None
+        self._chunk_bytes = 0
+        self._chunk_first_ns: int | None = None
+        self._closed = False
+        self._mcap.start(profile=PROFILE, library=_LIBRARY)
+        self._write_metadata_record()        # rosbag2 does so on open, then again on close
+        self._stream.flush()
+
+    # -- context manager ---------------------------------------------------------------------
+
+    def __enter__(self) -> BagWriter:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
+
+    def __del__(self) -> None:
+        try:
+            self.close()
+        except Exception:      # noqa: BLE001 - never raise from a finalizer
+            pass
+
+    # -- properties ----------------------------------------------------------------------------
+
+    @property
+    def bag_dir(self) -> Path:
+        """The bag directory."""
+        return self._dir
+
+    @property
+    def path(self) -> Path:
+        """The MCAP file."""
+        return self._path
+
+    @property
+    def message_count(self) -> int:
+        """Messages written so far."""
+        return sum(t.count for t in self._topics.values())
+
+    @property
+    def closed(self) -> bool:
+        """Whether :meth:`close` has run."""
+        return self._closed
+
+    # -- writing -------------------------------------------------------------------------------
+
+    def add_topic(self, name: str, type_name: str,
+                  qos: QosSpec | Sequence[QosSpec] | None = None, *,
+                  serialization_format: str = 'cdr',
+                  definition: tuple[str, str] | None = None) -> None:
+        """Create a topic (a schema for its type if new, and a channel).
+
+        Parameters
+        ----------
+        name : str
+            Fully qualified topic name.
+        type_name : str
+            ``pkg/msg/Type``.
+        qos : QosSpec or sequence of QosSpec, optional
+            The offered QoS profiles (one per publisher).
+        serialization_format : str
+            The channel's message encoding; rosbag2 records ``cdr``.
+        definition : tuple of str, optional
+            ``(full definition, type hash)``; by default :func:`message_definition`.
+        """
+        self._check_open()
+        if not isinstance(name, str) or not name:
+            raise BagError(f'invalid topic name {name!r}')
+        if name in self._topics:
+            if self._topics[name].type != type_name:
+                raise BagError(f'topic {name} already exists with type {self._topics[name].type}'
+                               f', not {type_name}')
+            return
+        text, type_hash = definition if definition is not None else message_definition(type_name)
+        profiles = offered_qos_profiles(qos)
+        try:
+            schema_id = self._schema_ids.get(type_name)
+            if schema_id is None:
+                schema_id = self._mcap.register_schema(type_name, SCHEMA_ENCODING,
+                                                       text.encode('utf-8'))
+                self._schema_ids[type_name] = schema_id
+            channel_id = self._mcap.register_channel(
+                name, serialization_format, schema_id,
+                {'offered_qos_profiles': _dump_yaml(profiles), 'topic_type_hash': type_hash})
+        except (McapError, OSError, ValueError) as exc:
+            raise BagError(f'cannot add topic {name} to {self._path}: {exc}') from None
+        self._topics[name] = _WriterTopic(name, type_name, serialization_format, profiles,
+                                          type_hash, text, channel_id)
+
+    def write(self, topic: str, data: bytes | bytearray | memoryview, *, log_time_ns: int,
+              publish_time_ns: int, sequence: int = 0) -> None:
+        """Write one already serialized message (what a recorder receives).
+
+        Parameters
+        ----------
+        topic : str
+            A topic made by :meth:`add_topic`.
+        data : bytes-like
+            The serialized (CDR) message.
+        log_time_ns, publish_time_ns : int
+            Receive and send time, nanoseconds (rosbag2's ``recv_timestamp``/``send_timestamp``).
+        sequence : int
+            The MCAP sequence field.
+        """
+        self._check_open()
+        entry = self._topics.get(topic)
+        if entry is None:
+            raise BagError(f'unknown topic {topic!r}: call add_topic() before writing to it')
+        for label, value in (('log_time_ns', log_time_ns), ('publish_time_ns', publish_time_ns)):
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) \
+                    or not 0 <= int(value) < 2 ** 63:
+                raise BagError(f'{label} must be an integer number of nanoseconds in '
+                               f'[0, 2**63), got {value!r}')
+        log_time_ns, publish_time_ns = int(log_time_ns), int(publish_time_ns)
+        payload = bytes(data)
+        try:
+            self._mcap.add_message(entry.channel_id, log_time_ns, payload, publish_time_ns,
+                                   int(sequence) & 0xFFFFFFFF)
+        except (McapError, OSError, struct.error) as exc:
+            raise BagError(f'cannot write to {self._path}: {exc}') from None
+        entry.count += 1
+        if self._start_ns is None or self._end_ns is None:
+            self._start_ns = self._end_ns = log_time_ns
+        else:
+            self._start_ns = min(self._start_ns, log_time_ns)
+            self._end_ns = max(self._end_ns, log_time_ns)
+        self._chunk_bytes += 31 + len(payload)           # the Message record's size
+        if self._chunk_first_ns is None:
+            self._chunk_first_ns = log_time_ns
+        if (self._chunk_bytes >= self._chunk_size
+                or abs(log_time_ns - self._chunk_first_ns) >= self._chunk_duration_ns):
+            self.flush()
+
+    def write_message(self, topic: str, message: Any, *, log_time_ns: int,
+                      publish_time_ns: int, sequence: int = 0) -> None:
+        """Serialize a message (dicts/objects, lists or numpy arrays) to CDR and write it.
+
+        Nested messages may be dicts or objects with the field attributes; arrays may be
+        lists, tuples or numpy arrays; missing fields take their defaults (zero, empty).
+        """
+        self._check_open()
+        entry = self._topics.get(topic)
+        if entry is None:
+            raise BagError(f'unknown topic {topic!r}: call add_topic() before writing to it')
+        try:
+            if entry.encoder is None:
+                encoders = serialize_dynamic(entry.type, entry.definition)
+                entry.encoder = encoders[entry.type]
+            data = entry.encoder(_plain(message))
+        except Exception as exc:       # noqa: BLE001 - mcap_ros2 raises many kinds
+            raise BagError(f'cannot serialize a message for {topic} as {entry.type}: '
+                           f'{type(exc).__name__}: {exc}') from None
+        self.write(topic, data, log_time_ns=log_time_ns, publish_time_ns=publish_time_ns,
+                   sequence=sequence)
+
+    def flush(self) -> None:
+        """End the chunk in progress and hand everything written to the operating system."""
+        self._check_open()
+        try:
+            self._mcap.flush()
+        except (McapError, OSError) as exc:
+            raise BagError(f'cannot write to {self._path}: {exc}') from None
+        self._chunk_bytes = 0
+        self._chunk_first_ns = None
+
+    def close(self) -> None:
+        """Finish the MCAP (summary, indexes) and write ``metadata.yaml``; idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            try:
+                self._write_metadata_record()
+                self._mcap.finish()
+            finally:
+                self._stream.close()
+            _write_metadata_yaml(self._dir, self.metadata())
+        except Exception as exc:       # noqa: BLE001 - report any failure as one line
+            if isinstance(exc, BagError):
+                raise
+            raise BagError(f'cannot finish {self._path}: {exc}; {_reindex_hint(self._dir)}') \
+                from None
+
+    def metadata(self) -> dict[str, Any]:
+        """The ``rosbag2_bagfile_information`` mapping of what was written so far."""
+        topics = [(_topic_metadata(t.name, t.type, t.serialization_format, t.profiles,
+                                   t.type_hash), t.count) for t in self._topics.values()]
+        return _bag_metadata(file_name=self._file_name, topics=topics, start_ns=self._start_ns,
+                             end_ns=self._end_ns, ros_distro=self._ros_distro,
+                             custom_data=self._custom_data)
+
+    # -- internals ---------------------------------------------------------------------------
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise BagError(f'bag writer for {self._dir} is closed')
+
+    def _write_metadata_record(self) -> None:
+        self._mcap.add_metadata(ROSBAG2_METADATA_RECORD,
+                                {'serialized_metadata': _dump_yaml(self.metadata())})
+
+
+def _reindex_hint(bag_dir: Path) -> str:
+    return _REINDEX_HINT.format(dir=bag_dir)
+
+
+# --------------------------------------------------------------------------------------------
+# Reading
+# --------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class TopicInfo:
+    """A topic of a bag.
+
+    Attributes
+    ----------
+    name, type, serialization_format : str
+        Topic name, ``pkg/msg/Type`` and the message encoding (``cdr``).
+    message_count : int
+        Messages of the topic in the MCAP.
+    offered_qos_profiles : str
+        The channel's QoS YAML string (see :func:`offered_qos_profiles_yaml`).
+    type_description_hash : str
+        ``RIHS01_...`` (``''`` when the channel has none).
+    """
+
+    name: str
+    type: str
+    serialization_format: str
+    message_count: int
+    offered_qos_profiles: str
+    type_description_hash: str
+
+
+@dataclass(frozen=True, slots=True)
+class BagMessage:
+    """One message as stored: topic, type, times (ns) and the serialized data."""
+
+    topic: str
+    type: str
+    log_time_ns: int
+    publish_time_ns: int
+    data: bytes
+
+
+@dataclass(frozen=True, slots=True)
+class DecodedBagMessage:
+    """One message with its decoded value (attributes named after the fields)."""
+
+    topic: str
+    type: str
+    log_time_ns: int
+    publish_time_ns: int
+    data: bytes
+    message: Any
+
+
+@dataclass(frozen=True)
+class _ChunkRef:
+    offset: int                 # of the Chunk record (its opcode byte)
+    length: int                 # of the whole record
+    start_ns: int
+    end_ns: int
+    channels: frozenset[int] | None     # None: unknown, read it whatever the topic filter
+
+
+_OPCODE_NAMES = {0x01: 'Header', 0x02: 'Footer', 0x03: 'Schema', 0x04: 'Channel',
+                 0x05: 'Message', 0x06: 'Chunk', 0x07: 'MessageIndex', 0x08: 'ChunkIndex',
+                 0x09: 'Attachment', 0x0A: 'AttachmentIndex', 0x0B: 'Statistics',
+                 0x0C: 'Metadata', 0x0D: 'MetadataIndex', 0x0E: 'SummaryOffset',
+                 0x0F: 'DataEnd'}
+_RECORD_TYPES = {0x01: Header, 0x02: Footer, 0x03: Schema, 0x04: Channel, 0x06: Chunk,
+                 0x08: ChunkIndex, 0x0A: AttachmentIndex, 0x0B: Statistics, 0x0C: Metadata,
+                 0x0D: MetadataIndex, 0x0E: SummaryOffset, 0x0F: DataEnd}
+
+
+class _StrictStream(ReadDataStream):
+    """mcap's ReadDataStream, but a short read is an error (mcap only fails on empty reads)."""
+
+    def read(self, length: int) -> bytes:
+        data = super().read(length)
+        if len(data) != length:
+            raise EndOfFile()
+        return data
+
+
+def _parse_record(opcode: int, body: bytes) -> Any:
+    """The record of ``opcode`` from its body; None for record kinds skipped here."""
+    stream = _StrictStream(io.BytesIO(body))
+    if opcode == 0x05:
+        return Message.read(stream, len(body))
+    record_type = _RECORD_TYPES.get(opcode)
+    return record_type.read(stream) if record_type is not None else None
+
+
+class _McapIndex:
+    """What the reader knows of one MCAP: schemas, channels, chunk locations and counts."""
+
+    def __init__(self, path: Path, bag_dir_for_hint: Path) -> None:
+        self.path = path
+        self.hint = _reindex_hint(bag_dir_for_hint)
+        self.profile = ''
+        self.library = ''
+        self.schemas: dict[int, Schema] = {}
+        self.channels: dict[int, Channel] = {}
+        self.chunks: list[_ChunkRef] = []
+        self.loose: list[tuple[int, Message]] = []        # messages outside chunks
+        self.counts: dict[int, int] = {}
+        self.start_ns: int | None = None
+        self.end_ns: int | None = None
+        self.metadata_records: list[Metadata] = []
+        self.truncated = False
+        self.damage = ''
+        try:
+            self.size = path.stat().st_size
+        except OSError as exc:
+            raise BagError(f'cannot read {path}: {exc.strerror or exc}') from None
+        if self.size == 0:
+            raise BagError(f'{path} is empty (0 bytes): nothing was recorded; delete the bag')
+        with open(path, 'rb') as f:
+            if f.read(8) != _MAGIC:
+                raise BagError(f'{path} is not an MCAP file (bad magic bytes)')
+            if not self._read_summary(f):
+                self._scan(f)
+
+    # -- summary ---------------------------------------------------------------------------
+
+    def _read_summary(self, f: io.BufferedReader) -> bool:
+        """Use the summary section; False when there is none usable (then scan the file)."""
+        footer = self._footer(f)
+        if footer is None:
+            self.truncated = True
+            self.damage = 'it has no valid footer (the writer was killed or the disk filled)'
+            return False
+        if footer.summary_start == 0:
+            return False
+        f.seek(footer.summary_start)
+        section = f.read(self.size - footer.summary_start)
+        if footer.summary_crc:
+            summary_part = section[:-(_FOOTER_LENGTH + 8)]
+            crc = zlib.crc32(summary_part + section[-(_FOOTER_LENGTH + 8):-12])
+            if crc != footer.summary_crc:
+                self.truncated = True
+                self.damage = 'its summary section is corrupt (CRC mismatch)'
+                return False
+        statistics = None
+        chunk_indexes: list[ChunkIndex] = []
+        metadata_indexes: list[MetadataIndex] = []
+        try:
+            reader = StreamReader(io.BytesIO(section), skip_magic=True,
+                                  record_size_limit=len(section))
+            for record in reader.records:
+                if isinstance(record, Schema):
+                    self.schemas[record.id] = record
+                elif isinstance(record, Channel):
+                    self.channels[record.id] = record
+                elif isinstance(record, Statistics):
+                    statistics = record
+                elif isinstance(record, ChunkIndex):
+                    chunk_indexes.append(record)
+                elif isinstance(record, MetadataIndex):
+                    metadata_indexes.append(record)
+            header = self._header(f)
+        except Exception:             # noqa: BLE001 - any damage: fall back to a scan
+            self.truncated = True
+            self.damage = 'its summary section cannot be parsed'
+            self.schemas.clear()
+            self.channels.clear()
+            return False
+        if statistics is None or (statistics.message_count and not chunk_indexes):
+            self.schemas.clear()
+            self.channels.clear()
+            return False                   # counts or message locations unknown: scan
+        self.profile, self.library = header.profile, header.library
+        self.counts = dict(statistics.channel_message_counts)
+        if statistics.message_count:
+            self.start_ns = statistics.message_start_time
+            self.end_ns = statistics.message_end_time
+        for index in chunk_indexes:
+            channels = frozenset(index.message_index_offsets) or None
+            self.chunks.append(_ChunkRef(index.chunk_start_offset, index.chunk_length,
+                                         index.message_start_time, index.message_end_time,
+                                         channels))
+        for index in metadata_indexes:
+            try:
+                f.seek(index.offset)
+                head = f.read(9)
+                opcode, length = struct.unpack('<BQ', head)
+                record = _parse_record(opcode, f.read(length))
+                if isinstance(record, Metadata):
+                    self.metadata_records.append(record)
+            except (McapError, struct.error, ValueError):      # a bad record is skipped
+                continue
+        return True
+
+    def _footer(self, f: io.BufferedReader) -> Footer | None:
+        if self.size < 8 + _FOOTER_LENGTH + 8:
+            return None
+        f.seek(self.size - _FOOTER_LENGTH - 8)
+        tail = f.read(_FOOTER_LENGTH + 8)
+        if tail[-8:] != _MAGIC:
+            return None
+        opcode, length, summary_start, offset_start, crc = struct.unpack('<BQQQI', tail[:29])
+        if opcode != 0x02 or length != 20 or summary_start >= self.size \
+                or offset_start >= self.size:
+            return None
+        return Footer(summary_start=summary_start, summary_offset_start=offset_start,
+                      summary_crc=crc)
+
+    def _header(self, f: io.BufferedReader) -> Header:
+        f.seek(8)
+        opcode, length = struct.unpack('<BQ', f.read(9))
+        record = _parse_record(opcode, f.read(length)) if length < self.size else None
+        if not isinstance(record, Header):
+            raise ValueError('no Header record')
+        return record
+
+    # -- sequential scan ---------------------------------------------------------------------
+
+    def _scan(self, f: io.BufferedReader) -> None:
+        """Read the data section record by record, stopping cleanly at the first damage."""
+        f.seek(8)
+        pos = 8
+        seen_header = False
+        while True:
+            head = f.read(9)
+            if not head:
+                if not self.truncated:
+                    self.truncated, self.damage = True, f'it ends at byte {pos} without a footer'
+                break
+            if len(head) < 9:
+                self._damaged(f'it is cut off inside a record header at byte {pos}')
+                break
+            opcode, length = struct.unpack('<BQ', head)
+            name = _OPCODE_NAMES.get(opcode, f'unknown (opcode {opcode:#x})')
+            if length > self.size - pos - 9:
+                self._damaged(f'it is cut off inside a {name} record at byte {pos}')
+                break
+            body = f.read(length)
+            try:
+                record = _parse_record(opcode, body)
+                if isinstance(record, Chunk):
+                    self._add_chunk(pos, 9 + length, record)
+                elif isinstance(record, Header):
+                    self.profile, self.library = record.profile, record.library
+                    seen_header = True
+                elif isinstance(record, Schema):
+                    self.schemas[record.id] = record
+                elif isinstance(record, Channel):
+                    self.channels[record.id] = record
+                elif isinstance(record, Message):
+                    self._count(record)
+                    self.loose.append((pos, record))
+                elif isinstance(record, Metadata):
+                    self.metadata_records.append(record)
+                elif isinstance(record, Footer):
+                    break
+            except Exception as exc:      # noqa: BLE001 - damage of any kind ends the scan
+                self._damaged(f'its {name} record at byte {pos} is corrupt '
+                              f'({type(exc).__name__}: {exc})')
+                break
+            pos += 9 + length
+        if not seen_header and not self.chunks and not self.loose:
+            raise BagError(f'{self.path} is not a readable MCAP file: {self.damage}')
+
+    def _damaged(self, reason: str) -> None:
+        self.truncated = True
+        self.damage = reason
+
+    def _add_chunk(self, offset: int, length: int, chunk: Chunk) -> None:
+        records = breakup_chunk(chunk, validate_crc=True)
+        channels = set()
+        start = end = None
+        messages = []
+        for record in records:
+            if isinstance(record, Schema):
+                self.schemas[record.id] = record
+            elif isinstance(record, Channel):
+                self.channels[record.id] = record
+            elif isinstance(record, Message):
+                if record.channel_id not in self.channels:
+                    raise ValueError(f'message on unknown channel {record.channel_id}')
+                messages.append(record)
+        for record in messages:
+            self._count(record)
+            channels.add(record.channel_id)
+            start = record.log_time if start is None else min(start, record.log_time)
+            end = record.log_time if end is None else max(end, record.log_time)
+        if messages:
+            self.chunks.append(_ChunkRef(offset, length, start, end, frozenset(channels)))
+
+    def _count(self, message: Message) -> None:
+        self.counts[message.channel_id] = self.counts.get(message.channel_id, 0) + 1
+        t = message.log_time
+        self.start_ns = t if self.start_ns is None else min(self.start_ns, t)
+        self.end_ns = t if self.end_ns is None else max(self.end_ns, t)
+
+    # -- messages ----------------------------------------------------------------------------
+
+    def read_chunk(self, f: io.BufferedReader, ref: _ChunkRef) -> list[Message]:
+        try:
+            f.seek(ref.offset)
+            opcode, length = struct.unpack('<BQ', f.read(9))
+            if opcode != 0x06 or 9 + length != ref.length:
+                raise ValueError('no Chunk record at the indexed offset')
+            chunk = _parse_record(opcode, f.read(length))
+            return [r for r in breakup_chunk(chunk, validate_crc=True) if isinstance(r, Message)]
+        except Exception as exc:          # noqa: BLE001
+            raise BagError(f'{self.path}: the chunk at byte {ref.offset} is corrupt '
+                           f'({type(exc).__name__}: {exc}); {self.hint}') from None
+
+    def iter_messages(self, channel_ids: set[int] | None,
+                      file_order: bool = False) -> Iterator[Message]:
+        """Messages of ``channel_ids`` (all when None), in log-time order (ties: file order)."""
+        def wanted(message: Message) -> bool:
+            return channel_ids is None or message.channel_id in channel_ids
+
+        refs = [r for r in self.chunks
+                if channel_ids is None or r.channels is None or r.channels & channel_ids]
+        with open(self.path, 'rb') as f:
+            if file_order:
+                sources: list[tuple[int, Any]] = [(r.offset, r) for r in refs]
+                sources += [(pos, m) for pos, m in self.loose]
+                for _, item in sorted(sources, key=lambda s: s[0]):
+                    batch = self.read_chunk(f, item) if isinstance(item, _ChunkRef) else [item]
+                    yield from (m for m in batch if wanted(m))
+                return
+            refs.sort(key=lambda r: (r.start_ns, r.offset))
+            heap: list[tuple[int, int, int, Message]] = [
+                (m.log_time, pos, 0, m) for pos, m in self.loose if wanted(m)]
+            heapq.heapify(heap)
+            i = 0
+            while heap or i < len(refs):
+                if i < len(refs) and (not heap or refs[i].start_ns <= heap[0][0]):
+                    ref = refs[i]
+                    i += 1
+                    for k, m in enumerate(self.read_chunk(f, ref)):
+                        if wanted(m):
+                            heapq.heappush(heap, (m.log_time, ref.offset, k, m))
+                    continue
+                yield heapq.heappop(heap)[3]
+
+
+def _resolve_paths(bag_dir_or_mcap_path: str | os.PathLike[str]) -> tuple[Path, Path | None]:
+    """(the MCAP, the bag directory or None when given a lone .mcap file)."""
+    path = Path(bag_dir_or_mcap_path)
+    if path.is_file():
+        return path, path.parent if (path.parent / METADATA_FILE).exists() else None
+    if not path.is_dir():
+        raise BagError(f'{path} does not exist')
+    listed: list[str] = []
+    try:
+        info = yaml.safe_load((path / METADATA_FILE).read_text(encoding='utf-8'))
+        listed = list(info['rosbag2_bagfile_information']['relative_file_paths'])
+    except Exception:          # noqa: BLE001 - missing or bad metadata: look at the files
+        pass
+    existing = [path / Path(p).name for p in listed if (path / Path(p).name).is_file()]
+    if len(existing) == 1:
+        return existing[0], path
+    found = sorted(p for p in path.glob('*.mcap') if p.is_file())
+    if not found:
+        raise BagError(f'no .mcap file in {path}: not an mcap bag directory')
+    if len(found) > 1:
+        raise BagError(f'{path} holds {len(found)} .mcap files (a split bag); reading split bags '
+                       'is not supported, open one file at a time')
+    return found[0], path
+
+
+class BagReader:
+    """Reads a rosbag2 mcap bag: a bag directory or one ``.mcap`` file.
+
+    Parameters
+    ----------
+    bag_dir_or_mcap_path : str or os.PathLike
+        The bag directory (with or without ``metadata.yaml``) or an ``.mcap`` file.
+    strict : bool
+        Raise :class:`BagError` on the problems that are otherwise only warned about
+        (truncated MCAP, disagreeing or unreadable ``metadata.yaml``).
+
+    Raises
+    ------
+    BagError
+        The file is empty, not MCAP, missing, or damaged beyond reading.
+    """
+
+    def __init__(self, bag_dir_or_mcap_path: str | os.PathLike[str], *,
+                 strict: bool = False) -> None:
+        self._path, self._dir = _resolve_paths(bag_dir_or_mcap_path)
+        hint_dir = self._dir if self._dir is not None else self._path.parent
+        self._index = _McapIndex(self._path, hint_dir)
+        self._hint = _reindex_hint(hint_dir)
+        self._problems: list[str] = []
+        if self._index.truncated:
+            self._problems.append(
+                f'{self._path.name} is truncated: {self._index.damage}; read '
+                f'{self.message_count} messages from {len(self._index.chunks)} complete chunks; '
+                f'{self._hint} to repair it')
+        self._metadata = self._load_metadata()
+        for schema in self._index.schemas.values():
+            if schema.encoding != SCHEMA_ENCODING:
+                self._problems.append(f'schema {schema.name} has encoding {schema.encoding!r}, '
+                                      f'not {SCHEMA_ENCODING}: its messages cannot be decoded')
+        if strict and self._problems:
+            raise BagError(self._problems[0])
+        for problem in self._problems:
+            warnings.warn(problem, BagWarning, stacklevel=2)
+
+    def __enter__(self) -> BagReader:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        pass
+
+    # -- properties ----------------------------------------------------------------------------
+
+    @property
+    def path(self) -> Path:
+        """The MCAP file."""
+        return self._path
+
+    @property
+    def bag_dir(self) -> Path | None:
+        """The bag directory (None for a lone .mcap file)."""
+        return self._dir
+
+    @property
+    def metadata(self) -> dict[str, Any] | None:
+        """``rosbag2_bagfile_information`` of ``metadata.yaml`` (None when missing/unreadable).
+
+        As parsed, except that ``custom_data: ~`` becomes ``{}``.
+        """
+        return self._metadata
+
+    @property
+    def truncated(self) -> bool:
+        """True when the MCAP has no valid summary/footer (the writer was killed)."""
+        return self._index.truncated
+
+    @property
+    def problems(self) -> list[str]:
+        """One line per problem found on opening (also issued as :class:`BagWarning`)."""
+        return list(self._problems)
+
+    @property
+    def profile(self) -> str:
+        """The profile of the MCAP header: ``ros2`` for rosbag2."""
+        return self._index.profile
+
+    @property
+    def topics(self) -> list[TopicInfo]:
+        """All topics, one per MCAP channel, in channel order."""
+        out = []
+        for cid, channel in sorted(self._index.channels.items()):
+            schema = self._index.schemas.get(channel.schema_id)
+            out.append(TopicInfo(
+                name=channel.topic, type=schema.name if schema is not None else '',
+                serialization_format=channel.message_encoding,
+                message_count=self._index.counts.get(cid, 0),
+                offered_qos_profiles=channel.metadata.get('offered_qos_profiles', ''),
+                type_description_hash=channel.metadata.get('topic_type_hash', '')))
+        return out
+
+    @property
+    def message_count(self) -> int:
+        """Messages in the MCAP (the readable ones when truncated)."""
+        return sum(self._index.counts.values())
+
+    @property
+    def start_time_ns(self) -> int | None:
+        """Earliest log time, or None for a bag without messages."""
+        return self._index.start_ns
+
+    @property
+    def end_time_ns(self) -> int | None:
+        """Latest log time, or None for a bag without messages."""
+        return self._index.end_ns
+
+    @property
+    def mcap_metadata(self) -> dict[str, dict[str, str]]:
+        """The MCAP Metadata records by name (the last of each name)."""
+        return {r.name: dict(r.metadata) for r in self._index.metadata_records}
+
+    # -- messages ----------------------------------------------------------------------------
+
+    def messages(self, topics: str | Iterable[str] | None = None) -> Iterator[BagMessage]:
+        """Stored messages of ``topics`` (all when None), in log-time order."""
+        for channel, schema, message in self._iter(topics):
+            yield BagMessage(channel.topic, schema.name if schema is not None else '',
+                             message.log_time, message.publish_time, message.data)
+
+    def decoded(self, topics: str | Iterable[str] | None = None) -> Iterator[DecodedBagMessage]:
+        """Messages of ``topics`` decoded with mcap_ros2 (fields as attributes), log-time order.
+
+        Raises
+        ------
+        BagError
+            When a topic's schema is not ``ros2msg``/``cdr`` or cannot be parsed, or a message
+            does not decode with it.
+        """
+        factory = DecoderFactory()
+        decoders: dict[int, Any] = {}
+        for channel, schema, message in self._iter(topics):
+            decoder = decoders.get(channel.id)
+            if decoder is None:
+                decoder = decoders[channel.id] = self._decoder(factory, channel, schema)
+            try:
+                value = decoder(message.data)
+            except Exception as exc:     # noqa: BLE001
+                raise BagError(f'cannot decode the message at log time {message.log_time} on '
+                               f'{channel.topic} as {schema.name}: {type(exc).__name__}: {exc}'
+                               ) from None
+            yield DecodedBagMessage(channel.topic, schema.name, message.log_time,
+                                    message.publish_time, message.data, value)
+
+    def _file_order_messages(self) -> Iterator[tuple[Channel, Schema | None, Message]]:
+        """The raw mcap records in file order (for :func:`reindex`)."""
+        for message in self._index.iter_messages(None, file_order=True):
+            channel = self._index.channels[message.channel_id]
+            yield channel, self._index.schemas.get(channel.schema_id), message
+
+    # -- internals ---------------------------------------------------------------------------
+
+    def _iter(self, topics: str | Iterable[str] | None
+              ) -> Iterator[tuple[Channel, Schema | None, Message]]:
+        channel_ids = None
+        if topics is not None:
+            names = {topics} if isinstance(topics, str) else set(topics)
+            channel_ids = {cid for cid, c in self._index.channels.items() if c.topic in names}
+        for message in self._index.iter_messages(channel_ids):
+            channel = self._index.channels[message.channel_id]
+            yield channel, self._index.schemas.get(channel.schema_id), message
+
+    def _decoder(self, factory: DecoderFactory, channel: Channel, schema: Schema | None) -> Any:
+        if schema is None:
+            raise BagError(f'topic {channel.topic} has no schema: its messages cannot be decoded')
+        if schema.encoding != SCHEMA_ENCODING or channel.message_encoding != 'cdr':
+            raise BagError(f'topic {channel.topic}: schema encoding {schema.encoding!r} / message '
+                           f'encoding {channel.message_encoding!r} cannot be decoded (only '
+                           f'{SCHEMA_ENCODING} with cdr)')
+        try:
+            decoder = factory.decoder_for(channel.message_encoding, schema)
+        except Exception as exc:         # noqa: BLE001 - the rosidl parser raises many kinds
+            raise BagError(f'cannot parse the {SCHEMA_ENCODING} schema of {schema.name} on '
+                           f'{channel.topic}: {type(exc).__name__}: {exc}') from None
+        if decoder is None:
+            raise BagError(f'no decoder for {schema.name} on {channel.topic}')
+        return decoder
+
+    def _load_metadata(self) -> dict[str, Any] | None:
+        if self._dir is None:
+            return None
+        path = self._dir / METADATA_FILE
+        if not path.exists():
+            if not self._index.truncated:
+                self._problems.append(f'{self._dir} has no {METADATA_FILE} (ros2 bag info/play '
+                                      f'need it); {self._hint} to write it')
+            return None
+        try:
+            info = yaml.safe_load(path.read_text(encoding='utf-8'))['rosbag2_bagfile_information']
+            if not isinstance(info, dict):
+                raise TypeError('not a mapping')
+        except Exception as exc:        # noqa: BLE001
+            self._problems.append(f'{path} is unreadable ({type(exc).__name__}); {self._hint} '
+                                  'to rebuild it')
+            return None
+        if info.get('custom_data') is None:         # yaml-cpp writes an empty map as ~
+            info['custom_data'] = {}
+        self._check_metadata(info)
+        return info
+
+    def _check_metadata(self, info: dict[str, Any]) -> None:
+        try:
+            declared = int(info.get('message_count', -1))
+            by_topic = {t['topic_metadata']['name']: int(t['message_count'])
+                        for t in info.get('topics_with_message_count') or []}
+        except (TypeError, KeyError, ValueError):
+            self._problems.append(f'{METADATA_FILE} is malformed; {self._hint} to rebuild it')
+            return
+        if info.get('storage_identifier') != STORAGE_IDENTIFIER:
+            self._problems.append(f'{METADATA_FILE} has storage_identifier '
+                                  f'{info.get("storage_identifier")!r}, not mcap')
+        if declared != self.message_count:
+            self._problems.append(f'{METADATA_FILE} says {declared} messages but '
+                                  f'{self._path.name} holds {self.message_count}; {self._hint}')
+            return
+        actual: dict[str, int] = {}
+        for topic in self.topics:
+            actual[topic.name] = actual.get(topic.name, 0) + topic.message_count
+        if by_topic != actual:
+            diff = sorted(set(by_topic.items()) ^ set(actual.items()))
+            self._problems.append(f'{METADATA_FILE} per-topic counts disagree with '
+                                  f'{self._path.name} ({diff[0][0]}); {self._hint}')
+
+
+# --------------------------------------------------------------------------------------------
+# reindex
+# --------------------------------------------------------------------------------------------
+
+def _metadata_from_reader(reader: BagReader, *, file_name: str,
+                          previous: Mapping[str, Any] | None) -> dict[str, Any]:
+    recorded: dict[str, Any] = {}
+    serialized = reader.mcap_metadata.get(ROSBAG2_METADATA_RECORD, {}).get('serialized_metadata')
+    if serialized:
+        try:
+            loaded = yaml.safe_load(serialized)
+            recorded = loaded if isinstance(loaded, dict) else {}
+        except yaml.YAMLError:
+            recorded = {}
+    source = recorded or dict(previous or {})
+    topics = []
+    for topic in reader.topics:
+        try:
+            profiles = _parse_qos_yaml(topic.offered_qos_profiles)
+        except (ValueError, TypeError, yaml.YAMLError):
+            warnings.warn(f'{topic.name}: offered_qos_profiles cannot be parsed; writing []',
+                          BagWarning, stacklevel=3)
+            profiles = []
+        topics.append((_topic_metadata(topic.name, topic.type, topic.serialization_format,
+                                       profiles, topic.type_description_hash),
+                       topic.message_count))
+    return _bag_metadata(file_name=file_name, topics=topics, start_ns=reader.start_time_ns,
+                         end_ns=reader.end_time_ns, ros_distro=str(source.get('ros_distro') or ''),
+                         custom_data=source.get('custom_data') or {})
+
+
+def _rewrite(reader: BagReader, target: Path, metadata_for: Mapping[str, Any]) -> None:
+    """Write the readable content of ``reader`` to ``target`` as a complete MCAP."""
+    with open(target, 'wb') as stream:
+        writer = _McapWriter(stream, chunk_size=DEFAULT_CHUNK_SIZE,
+                             compression=CompressionType.ZSTD, index_types=IndexType.ALL,
+                             enable_crcs=True)
+        writer.start(profile=reader.profile or PROFILE, library=_LIBRARY)
+        schema_ids: dict[int, int] = {}
+        channel_ids: dict[int, int] = {}
+        index = reader._index
+        for sid, schema in sorted(index.schemas.items()):
+            schema_ids[sid] = writer.register_schema(schema.name, schema.encoding, schema.data)
+        for cid, channel in sorted(index.channels.items()):
+            channel_ids[cid] = writer.register_channel(
+                channel.topic, channel.message_encoding, schema_ids.get(channel.schema_id, 0),
+                dict(channel.metadata))
+        for record in index.metadata_records:
+            if record.name != ROSBAG2_METADATA_RECORD:
+                writer.add_metadata(record.name, dict(record.metadata))
+        for _, _, message in reader._file_order_messages():
+            writer.add_message(channel_ids[message.channel_id], message.log_time, message.data,
+                               message.publish_time, message.sequence)
+        writer.add_metadata(ROSBAG2_METADATA_RECORD,
+                            {'serialized_metadata': _dump_yaml(metadata_for)})
+        writer.finish()
+        stream.flush()
+        os.fsync(stream.fileno())
+
+
+def reindex(bag_dir: str | os.PathLike[str]) -> dict[str, Any]:
+    """Rebuild ``metadata.yaml`` from the MCAP, repairing a truncated MCAP first.
+
+    A truncated MCAP (no valid summary, e.g. a killed recorder) is rewritten from its readable
+    chunks with a proper summary; the damaged original is kept as ``<name>.mcap.damaged``.
+    Counts, times, topics and QoS come from the MCAP (QoS from the channel metadata, converted
+    to the version-9 form), ``ros_distro`` and ``custom_data`` from the MCAP's ``rosbag2``
+    record or the previous ``metadata.yaml``. Attachments of a truncated file are not kept.
+
+    Parameters
+    ----------
+    bag_dir : str or os.PathLike
+        The bag directory (or its ``.mcap`` file).
+
+    Returns
+    -------
+    dict
+        The new ``rosbag2_bagfile_information``.
+    """
+    path = Path(bag_dir)
+    bag_dir = path.parent if path.is_file() else path
+    with warnings.catch_warnings():
+        warnings.simplefilter('ignore', BagWarning)
+        reader = BagReader(path)
+        previous = reader.metadata
+        mcap_path = reader.path
+        if reader.truncated:
+            interim = _metadata_from_reader(reader, file_name=mcap_path.name, previous=previous)
+            repaired = mcap_path.with_name(mcap_path.name + '.repairing')
+            damaged = mcap_path.with_name(mcap_path.name + '.damaged')
+            n = 1
+            while damaged.exists():
+                n += 1
+                damaged = mcap_path.with_name(f'{mcap_path.name}.damaged.{n}')
+            try:
+                _rewrite(reader, repaired, interim)
+                os.replace(mcap_path, damaged)
+                os.replace(repaired, mcap_path)
+            except BaseException as exc:
+                repaired.unlink(missing_ok=True)
+                if isinstance(exc, (OSError, McapError)):
+                    raise BagError(f'cannot repair {mcap_path}: {exc}') from None
+                raise
+            reader = BagReader(mcap_path)
+        metadata = _metadata_from_reader(reader, file_name=mcap_path.name, previous=previous)
+    try:
+        _write_metadata_yaml(bag_dir, metadata)
+    except OSError as exc:
+        raise BagError(f'cannot write {bag_dir / METADATA_FILE}: {exc.strerror or exc}') from None
+    return metadata
+
+
+# --------------------------------------------------------------------------------------------
+# JointState arrays
+# --------------------------------------------------------------------------------------------
+
+_U32 = struct.Struct('<I')
+_STAMP = struct.Struct('<iI')
+
+
+def _align(offset: int, size: int) -> int:
+    """Align ``offset`` to ``size`` relative to the CDR body (after the 4-byte header)."""
+    return 4 + ((offset - 4 + size - 1) // size) * size
+
+
+def _parse_joint_state_cdr(buf: bytes) -> tuple[int, tuple[str, ...], list[np.ndarray]]:
+    """(stamp ns, names, [position, velocity, effort]) of a little-endian CDR JointState."""
+    if buf[0:2] != b'\x00\x01':
+        raise ValueError('not little-endian plain CDR')
+    sec, nanosec = _STAMP.unpack_from(buf, 4)
+    (length,) = _U32.unpack_from(buf, 12)
+    o = _align(16 + length, 4)
+    (count,) = _U32.unpack_from(buf, o)
+    o += 4
+    names = []
+    for _ in range(count):
+        o = _align(o, 4)
+        (length,) = _U32.unpack_from(buf, o)
+        names.append(buf[o + 4:o + 3 + length].decode('utf-8'))
+        o += 4 + length
+    arrays = []
+    for _ in range(3):
+        o = _align(o, 4)
+        (count,) = _U32.unpack_from(buf, o)
+        o += 4
+        if count:
+            o = _align(o, 8)
+            if o + 8 * count > len(buf):
+                raise ValueError('sequence runs past the message')
+            arrays.append(np.frombuffer(buf, '<f8', count, o))
+            o += 8 * count
+        else:
+            arrays.append(np.empty(0))
+    return sec * 1_000_000_000 + nanosec, tuple(names), arrays
+
+
+def joint_state_arrays(reader: BagReader, topic: str, *, stamp: str = 'header'
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The samples of a sensor_msgs/JointState topic as arrays.
+
+    Parameters
+    ----------
+    reader : BagReader
+        The bag.
+    topic : str
+        A JointState topic.
+    stamp : {'header', 'log'}
+        Take the times from ``header.stamp`` or from the log (receive) time.
+
+    Returns
+    -------
+    stamps_ns : numpy.ndarray of int64, shape (N,)
+    names : numpy.ndarray of str, shape (J,)
+        Joint names, in the order first seen.
+    positions, velocities, efforts : numpy.ndarray of float64, shape (N, J)
+        NaN where a message lacks the joint or leaves the array empty.
+
+    Raises
+    ------
+    BagError
+        When the topic is missing or not JointState, or a message is malformed.
+    """
+    if stamp not in ('header', 'log'):
+        raise BagError(f"stamp must be 'header' or 'log', not {stamp!r}")
+    infos = [t for t in reader.topics if t.name == topic]
+    if not infos:
+        raise BagError(f'topic {topic} is not in {reader.path}')
+    if any(t.type not in ('sensor_msgs/msg/JointState', 'sensor_msgs/JointState')
+           for t in infos):
+        raise BagError(f'topic {topic} is {infos[0].type}, not sensor_msgs/msg/JointState')
+    fallback: _SlowJointState | None = None
+    stamps: list[int] = []
+    rows: list[tuple[tuple[str, ...], list[np.ndarray]]] = []
+    for record in reader.messages(topic):
+        try:
+            header_ns, names, arrays = _parse_joint_state_cdr(record.data)
+        except (ValueError, struct.error, UnicodeDecodeError, IndexError):
+            if fallback is None:
+                fallback = _SlowJointState(reader, topic)
+            header_ns, names, arrays = fallback.parse(record)
+        stamps.append(header_ns if stamp == 'header' else record.log_time_ns)
+        rows.append((names, arrays))
+    columns: dict[str, int] = {}
+    layouts: dict[tuple[str, ...], np.ndarray] = {}
+    for names, _ in rows:
+        if names not in layouts:
+            for name in names:
+                columns.setdefault(name, len(columns))
+            layouts[names] = np.array([columns[n] for n in names], dtype=np.intp)
+    out = [np.full((len(rows), len(columns)), np.nan) for _ in range(3)]
+    for i, (names, arrays) in enumerate(rows):
+        cols = layouts[names]
+        for quantity, values in enumerate(arrays):
+            if len(values) == len(cols):
+                out[quantity][i, cols] = values
+            elif len(values):
+                raise BagError(f'{topic}: the message at index {i} has {len(names)} names but '
+                               f'{len(values)} values in one array')
+    return (np.array(stamps, dtype=np.int64), np.array(list(columns), dtype=str), *out)
+
+
+class _SlowJointState:
+    """JointState decoding through mcap_ros2, for encodings the fast parser does not take."""
+
+    def __init__(self, reader: BagReader, topic: str) -> None:
+        schema_text, _ = message_definition('sensor_msgs/msg/JointState')
+        for info in reader._index.schemas.values():
+            if info.name in ('sensor_msgs/msg/JointState', 'sensor_msgs/JointState'):
+                schema_text = info.data.decode('utf-8')
+        from mcap_ros2._dynamic import generate_dynamic
+        self._decode = generate_dynamic('sensor_msgs/msg/JointState', schema_text)[
+            'sensor_msgs/msg/JointState']
+        self._topic = topic
+
+    def parse(self, record: BagMessage) -> tuple[int, tuple[str, ...], list[np.ndarray]]:
+        try:
+            m = self._decode(record.data)
+            stamp_ns = int(m.header.stamp.sec) * 1_000_000_000 + int(m.header.stamp.nanosec)
+            return stamp_ns, tuple(m.name), [np.asarray(m.position, float),
+                                             np.asarray(m.velocity, float),
+                                             np.asarray(m.effort, float)]
+        except Exception as exc:       # noqa: BLE001
+            raise BagError(f'cannot decode the JointState at log time {record.log_time_ns} on '
+                           f'{self._topic}: {type(exc).__name__}: {exc}') from None

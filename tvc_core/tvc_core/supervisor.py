@@ -1,0 +1,190 @@
+"""One channel's controller behind its guards: reference validation, sensor supervision, arming.
+
+:class:`ChannelController` is what both ``tvc sim`` and the controller node run per channel,
+so the offline run and the ROS run take the same decisions:
+
+* references pass :class:`~tvc_core.reference.ReferenceGuard` (non-finite rejected and the last
+  valid kept, angle clamped inside the hard stop, rate and acceleration clamped); a reference
+  older than ``reference_timeout_s`` is replaced by a hold at the last commanded angle;
+* every sensor sample passes :class:`SensorSupervisor` (non-finite, an encoder jump no motor
+  can make, a frozen transducer, transducer and encoder disagreeing beyond what the shaft can
+  twist); the node adds the check that samples keep coming;
+* the motor is driven only while ARMED. A fault drops to FAULT at once: zero torque, the
+  drive's safe state (with a suspect sensor nothing can be held reliably; the nozzle coasts to
+  rest on its friction). FAULT clears to DISARMED after ``rearm_samples`` consistent samples,
+  and only an explicit :meth:`arm` drives again. ``auto_arm`` arms once, on the first
+  consistent sample with a valid reference (what the bring-up asks for).
+"""
+
+from __future__ import annotations
+
+import math
+
+from .controllers import ControlOutput, INTERNAL_NAMES, PaperGains
+from .model import Derived
+from .params import ChannelConfig
+from .reference import GuardResult, ReferenceGuard, ReferenceSample
+from .sensors import SensorSample
+
+__all__ = ['ChannelController', 'SensorSupervisor', 'DISARMED', 'ARMED', 'FAULT']
+
+DISARMED, ARMED, FAULT = 'disarmed', 'armed', 'fault'
+_NAN_INTERNALS = (math.nan,) * len(INTERNAL_NAMES)
+
+
+class SensorSupervisor:
+    """Consistency checks on one channel's sensor samples; :meth:`check` returns a fault."""
+
+    def __init__(self, cfg: ChannelConfig, period_s: float) -> None:
+        self.p = cfg.supervisor
+        self.ratio = Derived.of(cfg.actuator).ratio
+        self.noisy = cfg.sensors.model == 'realistic' and cfg.sensors.transducer_noise_rad > 0.0
+        self.period_s = period_s
+        self.reset()
+
+    def reset(self) -> None:
+        self.last: SensorSample | None = None
+        self.offset: float | None = None     # transducer minus encoder at the first sample
+        self.same = 0
+
+    def check(self, y: SensorSample) -> str:
+        """'' if ``y`` is consistent with the samples before it, else the reason."""
+        p = self.p
+        if not (math.isfinite(y.motor_angle_rad) and math.isfinite(y.nozzle_angle_rad)):
+            return 'non-finite sensor value'
+        last = self.last
+        self.last = y
+        disagreement = y.nozzle_angle_rad - self.ratio * y.motor_angle_rad
+        if self.offset is None:
+            self.offset = disagreement
+        if last is not None:
+            dt = max(y.stamp_s - last.stamp_s, self.period_s)
+            jump = abs(y.motor_angle_rad - last.motor_angle_rad)
+            if jump > p.max_motor_rate_rad_s * dt:
+                return (f'encoder jump of {jump:.3g} rad in {dt * 1e3:.3g} ms (more than '
+                        f'{p.max_motor_rate_rad_s:g} rad/s)')
+            if self.noisy:
+                self.same = self.same + 1 if y.nozzle_angle_rad == last.nozzle_angle_rad else 0
+                if self.same >= p.frozen_samples:
+                    return f'nozzle transducer frozen for {self.same} samples'
+        if abs(disagreement - self.offset) > p.max_disagreement_rad:
+            return (f'transducer and encoder disagree by '
+                    f'{math.degrees(disagreement - self.offset):.3f} deg of nozzle angle '
+                    f'(limit {math.degrees(p.max_disagreement_rad):.3f})')
+        return ''
+
+
+class ChannelController:
+    """Controller of one channel with reference guard, sensor supervision and arming.
+
+    Parameters
+    ----------
+    kind : str
+        'smc', 'smc-sign', 'pid' or 'smc-literal' (see :func:`tvc_core.sim.make_controller`).
+    cfg : ChannelConfig
+        Nominal model, gains, supervisor and reference margin of the channel.
+    period_s : float
+        Controller period.
+    auto_arm : bool
+        Arm on the first consistent sample that has a valid reference.
+    rearm_samples : int
+        Consistent samples after which a FAULT clears to DISARMED.
+    """
+
+    def __init__(self, kind: str, cfg: ChannelConfig, period_s: float,
+                 literal_gains: PaperGains | None = None, delay_samples: int = 1,
+                 auto_arm: bool = True, rearm_samples: int = 100) -> None:
+        from .sim import make_controller
+        self.kind = kind
+        self.cfg = cfg
+        self.period_s = period_s
+        self.ctrl = make_controller(kind, cfg, period_s, literal_gains, delay_samples)
+        self.limit_rad = cfg.actuator.nozzle_limit_rad - cfg.reference.limit_margin_rad
+        sp = cfg.supervisor
+        self.guard = ReferenceGuard(self.limit_rad, sp.max_reference_rate_rad_s,
+                                    sp.max_reference_accel_rad_s2)
+        self.supervisor = SensorSupervisor(cfg, period_s)
+        self.auto_arm = auto_arm
+        self.rearm_samples = rearm_samples
+        self.state = DISARMED
+        self.reason = 'not armed yet'
+        self.healthy = 0
+        self.reference: ReferenceSample | None = None
+        self.hold: ReferenceSample | None = None
+        self.faults = 0
+        self.fault_time_s: float | None = None
+        self.reference_problem = ''
+        self.last_reference = (0.0, 0.0, 0.0)     # the reference of the last step
+
+    # ---- inputs ------------------------------------------------------------------------------
+    def set_reference(self, sample: ReferenceSample) -> GuardResult:
+        result = self.guard.check(sample)
+        if result.accepted:
+            self.reference = result.sample
+            self.hold = None
+        self.reference_problem = result.reason
+        return result
+
+    def arm(self) -> tuple[bool, str]:
+        if self.state == FAULT:
+            return False, f'in fault ({self.reason}); wait for a consistent stream'
+        if self.reference is None:
+            return False, 'no valid reference yet'
+        if self.state != ARMED:
+            self.ctrl.reset()
+            self.state = ARMED
+            self.reason = 'armed'
+        return True, 'armed'
+
+    def disarm(self, reason: str = 'disarmed on request') -> None:
+        if self.state == ARMED:
+            self.state = DISARMED
+        self.reason = reason
+
+    def fault(self, reason: str, t: float) -> None:
+        """Enter the safe state (zero torque) now."""
+        if self.state != FAULT:
+            self.faults += 1
+            self.fault_time_s = t
+        self.state = FAULT
+        self.reason = reason
+        self.healthy = 0
+        self.auto_arm = False            # after a fault only an explicit arm drives again
+
+    # ---- one sample ----------------------------------------------------------------------------
+    def reference_at(self, t: float) -> tuple[float, float, float]:
+        ref = self.reference
+        if ref is None:
+            return (0.0, 0.0, 0.0)
+        if t - ref.stamp_s > self.cfg.supervisor.reference_timeout_s:
+            if self.hold is None:         # stale: hold where the reference last was
+                angle = ref.at(ref.stamp_s + self.cfg.supervisor.reference_timeout_s)[0]
+                self.hold = ReferenceSample(t, max(-self.limit_rad, min(self.limit_rad, angle)))
+                self.reference_problem = 'reference stale: holding the last angle'
+            ref = self.hold
+        out = ref.at(t)
+        lim = self.limit_rad
+        if out[0] > lim or out[0] < -lim:
+            return (math.copysign(lim, out[0]), 0.0, 0.0)
+        return out
+
+    def step(self, y: SensorSample) -> ControlOutput:
+        """The torque for sample ``y`` (zero unless armed) and the controller's internals."""
+        problem = self.supervisor.check(y)
+        if problem:
+            self.fault(problem, y.stamp_s)
+        elif self.state == FAULT:
+            self.healthy += 1
+            if self.healthy >= self.rearm_samples:
+                self.state = DISARMED
+                self.reason = 'fault cleared: consistent stream; re-arm to drive'
+        if self.state == DISARMED and self.auto_arm and self.reference is not None:
+            self.arm()
+        self.last_reference = ref = self.reference_at(y.stamp_s)
+        if self.state != ARMED:
+            return ControlOutput(0.0, _NAN_INTERNALS)
+        return self.ctrl.update(y, ref)
+
+    @property
+    def adaptive_parameters(self) -> list[float]:
+        return self.ctrl.adaptive_parameters
