@@ -114,7 +114,7 @@ import yaml
 from .interface import qos_dict, QosSpec
 
 __all__ = ['BagError', 'BagWarning', 'BagWriter', 'BagReader', 'TopicInfo', 'BagMessage',
-           'DecodedBagMessage', 'reindex', 'message_definition', 'offered_qos_profiles',
+           'DecodedBagMessage', 'JointStateEncoder', 'joint_state_arrays_many', 'reindex', 'message_definition', 'offered_qos_profiles',
            'offered_qos_profiles_yaml', 'write_bundled_definitions', 'joint_state_arrays',
            'METADATA_VERSION', 'SUITE_TYPES', 'DEFAULT_CHUNK_SIZE', 'DEFAULT_CHUNK_DURATION_NS']
 
@@ -576,7 +576,8 @@ class BagWriter:
     Parameters
     ----------
     bag_dir : str or os.PathLike
-        The bag directory; it must not exist or be empty. The MCAP is ``<dirname>_0.mcap``.
+        The bag directory; it must not hold a bag yet (other files, such as the logs of the
+        run, may be there). The MCAP is ``<dirname>_0.mcap``.
     compression : {'zstd', 'lz4', 'none'}
         Chunk compression.
     chunk_size : int
@@ -605,8 +606,9 @@ class BagWriter:
         if chunk_size <= 0 or chunk_duration_ns <= 0:
             raise BagError('chunk_size and chunk_duration_ns must be positive')
         self._dir = Path(bag_dir)
-        if self._dir.exists() and (not self._dir.is_dir() or any(self._dir.iterdir())):
-            raise BagError(f'bag directory {self._dir} already exists and is not empty; '
+        if self._dir.exists() and (not self._dir.is_dir() or any(
+                p.name == 'metadata.yaml' or p.suffix == '.mcap' for p in self._dir.iterdir())):
+            raise BagError(f'bag directory {self._dir} already holds a bag; '
                            'choose a new name or delete it')
         try:
             self._dir.mkdir(parents=True, exist_ok=True)
@@ -1139,7 +1141,7 @@ class _McapIndex:
             if opcode != 0x06 or 9 + length != ref.length:
                 raise ValueError('no Chunk record at the indexed offset')
             chunk = _parse_record(opcode, f.read(length))
-            return [r for r in breakup_chunk(chunk, validate_crc=True) if isinstance(r, Message)]
+            return _chunk_messages(chunk)
         except Exception as exc:          # noqa: BLE001
             raise BagError(f'{self.path}: the chunk at byte {ref.offset} is corrupt '
                            f'({type(exc).__name__}: {exc}); {self.hint}') from None
@@ -1174,6 +1176,45 @@ class _McapIndex:
                             heapq.heappush(heap, (m.log_time, ref.offset, k, m))
                     continue
                 yield heapq.heappop(heap)[3]
+
+
+_MESSAGE_HEAD = struct.Struct('<HIQQ')
+
+
+def _chunk_messages(chunk: Chunk) -> list[Message]:
+    """The Message records of a chunk (CRC checked) -- a lean equivalent of mcap's
+    ``breakup_chunk`` that skips the other record types without parsing them."""
+    if chunk.compression == 'zstd':
+        import zstandard
+        data = zstandard.ZstdDecompressor().decompress(chunk.data,
+                                                       max_output_size=chunk.uncompressed_size)
+    elif chunk.compression == 'lz4':
+        import lz4.frame
+        data = lz4.frame.decompress(chunk.data)
+    elif chunk.compression == '':
+        data = chunk.data
+    else:
+        raise ValueError(f'unknown chunk compression {chunk.compression!r}')
+    if len(data) != chunk.uncompressed_size:
+        raise ValueError(f'chunk decompresses to {len(data)} bytes, expected '
+                         f'{chunk.uncompressed_size}')
+    if chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc:
+        raise ValueError('chunk CRC mismatch')
+    view = memoryview(data)
+    out = []
+    o, end = 0, len(data)
+    head = struct.Struct('<BQ')
+    while o < end:
+        opcode, length = head.unpack_from(view, o)
+        body = o + 9
+        o = body + length
+        if o > end:
+            raise ValueError('record runs past the end of the chunk')
+        if opcode == 0x05:
+            channel_id, sequence, log_time, publish_time = _MESSAGE_HEAD.unpack_from(view, body)
+            out.append(Message(channel_id=channel_id, sequence=sequence, log_time=log_time,
+                               publish_time=publish_time, data=bytes(view[body + 22:o])))
+    return out
 
 
 def _resolve_paths(bag_dir_or_mcap_path: str | os.PathLike[str]) -> tuple[Path, Path | None]:
@@ -1583,6 +1624,49 @@ def _parse_joint_state_cdr(buf: bytes) -> tuple[int, tuple[str, ...], list[np.nd
     return sec * 1_000_000_000 + nanosec, tuple(names), arrays
 
 
+class JointStateEncoder:
+    """Fast CDR (little-endian) serializer of sensor_msgs/JointState for fixed joint names.
+
+    rclpy's ``deserialize_message`` reads the bytes back to the same message (the tests check
+    it; only the padding bytes, which rclpy leaves uninitialised, differ from its own output).
+    Only the stamp and the three arrays change from message to message, so the frame id and
+    the names are packed once.
+    """
+
+    def __init__(self, names: Sequence[str], frame_id: str = '') -> None:
+        def string(text: str, offset: int) -> bytes:
+            raw = text.encode('utf-8') + b'\x00'
+            pad = (-(offset - 4)) % 4
+            return b'\x00' * pad + _U32.pack(len(raw)) + raw
+
+        frame = string(frame_id, 12)
+        head = bytearray(frame)
+        offset = 12 + len(frame)
+        body = bytearray()
+        pad = (-(offset - 4)) % 4
+        body += b'\x00' * pad + _U32.pack(len(names))
+        offset += len(body)
+        for name in names:
+            piece = string(name, offset)
+            body += piece
+            offset += len(piece)
+        self._fixed = bytes(head + body)
+        self._offset = offset            # where the position sequence starts
+
+    def encode(self, stamp_ns: int, position: Sequence[float] = (),
+               velocity: Sequence[float] = (), effort: Sequence[float] = ()) -> bytes:
+        out = bytearray(b'\x00\x01\x00\x00')
+        out += _STAMP.pack(stamp_ns // 1_000_000_000, stamp_ns % 1_000_000_000)
+        out += self._fixed
+        for values in (position, velocity, effort):
+            out += b'\x00' * ((-(len(out) - 4)) % 4)
+            out += _U32.pack(len(values))
+            if len(values):
+                out += b'\x00' * ((-(len(out) - 4)) % 8)
+                out += struct.pack(f'<{len(values)}d', *values)
+        return bytes(out)
+
+
 def joint_state_arrays(reader: BagReader, topic: str, *, stamp: str = 'header'
                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The samples of a sensor_msgs/JointState topic as arrays.
@@ -1609,6 +1693,11 @@ def joint_state_arrays(reader: BagReader, topic: str, *, stamp: str = 'header'
     BagError
         When the topic is missing or not JointState, or a message is malformed.
     """
+    _check_joint_state_topic(reader, topic, stamp)
+    return _joint_state_columns(reader, topic, reader.messages(topic), stamp)
+
+
+def _check_joint_state_topic(reader: BagReader, topic: str, stamp: str) -> None:
     if stamp not in ('header', 'log'):
         raise BagError(f"stamp must be 'header' or 'log', not {stamp!r}")
     infos = [t for t in reader.topics if t.name == topic]
@@ -1617,10 +1706,27 @@ def joint_state_arrays(reader: BagReader, topic: str, *, stamp: str = 'header'
     if any(t.type not in ('sensor_msgs/msg/JointState', 'sensor_msgs/JointState')
            for t in infos):
         raise BagError(f'topic {topic} is {infos[0].type}, not sensor_msgs/msg/JointState')
+
+
+def joint_state_arrays_many(reader: BagReader, topics: Iterable[str], *, stamp: str = 'header'
+                            ) -> dict[str, tuple]:
+    """:func:`joint_state_arrays` of several topics, in one pass over the file."""
+    topics = [t for t in topics]
+    present = {t.name for t in reader.topics}
+    records: dict[str, list[BagMessage]] = {t: [] for t in topics if t in present}
+    for t in records:
+        _check_joint_state_topic(reader, t, stamp)
+    for record in reader.messages(list(records)):
+        records[record.topic].append(record)
+    return {t: _joint_state_columns(reader, t, recs, stamp) for t, recs in records.items()}
+
+
+def _joint_state_columns(reader: BagReader, topic: str, records: Iterable[BagMessage],
+                         stamp: str) -> tuple:
     fallback: _SlowJointState | None = None
     stamps: list[int] = []
     rows: list[tuple[tuple[str, ...], list[np.ndarray]]] = []
-    for record in reader.messages(topic):
+    for record in records:
         try:
             header_ns, names, arrays = _parse_joint_state_cdr(record.data)
         except (ValueError, struct.error, UnicodeDecodeError, IndexError):

@@ -70,11 +70,14 @@ class MotorObserver:
         self.J = d.J_eq
         self.N = d.N
         self.Vm = params.motor_damping_nm_s_per_rad
-        p = math.exp(-bandwidth_rad_s * period_s)
-        self.g1 = 1.0 - p * p
-        self.g2 = (1.0 - p) ** 2 / period_s
+        self.set_bandwidth(bandwidth_rad_s)
         self.delay = delay_samples
         self.reset()
+
+    def set_bandwidth(self, bandwidth_rad_s: float) -> None:
+        p = math.exp(-bandwidth_rad_s * self.T)
+        self.g1 = 1.0 - p * p
+        self.g2 = (1.0 - p) ** 2 / self.T
 
     def reset(self) -> None:
         self.angle = 0.0
@@ -141,12 +144,21 @@ class SlidingModeController:
                                    gains.fuzzy_rate_range_rad_s, gains.friction_bound_nm)
         self.observer = MotorObserver(actuator, period_s, gains.observer_bandwidth_rad_s,
                                       delay_samples)
-        self.alpha_defl = 1.0 - math.exp(-2.0 * math.pi * gains.deflection_filter_hz * period_s)
-        self.sign_switching = gains.switching == 'sign'
         self.Vm = actuator.motor_damping_nm_s_per_rad
-        self.rate1 = period_s * gains.lambda1 * self.b     # T lambda1 b: Euler step of (24)
-        self.rate3 = period_s * gains.lambda3 * self.b     # T lambda3 b: Euler step of (26)
+        self.retune(gains)
         self.reset()
+
+    def retune(self, gains: SmcGains) -> None:
+        """New gains, keeping the state (estimates, adaptive parameters); the fuzzy partition
+        (sets and ranges) stays as built."""
+        self.g = gains
+        T = self.T
+        self.alpha_defl = 1.0 - math.exp(-2.0 * math.pi * gains.deflection_filter_hz * T)
+        self.sign_switching = gains.switching == 'sign'
+        self.rate1 = T * gains.lambda1 * self.b     # T lambda1 b: Euler step of (24)
+        self.rate3 = T * gains.lambda3 * self.b     # T lambda3 b: Euler step of (26)
+        self.fuzzy.bound = gains.friction_bound_nm
+        self.observer.set_bandwidth(gains.observer_bandwidth_rad_s)
 
     def reset(self) -> None:
         self.fuzzy.reset()
@@ -327,6 +339,10 @@ class PidController:
                                       delay_samples)
         self.alpha_defl = 1.0 - math.exp(-2.0 * math.pi * deflection_filter_hz * period_s)
         self.reset()
+
+    def retune(self, gains: PidGains) -> None:
+        """New gains, keeping the integral and the estimates."""
+        self.gn = gains
 
     def reset(self) -> None:
         self.observer.reset()

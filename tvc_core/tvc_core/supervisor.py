@@ -18,6 +18,7 @@ so the offline run and the ROS run take the same decisions:
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 from .controllers import ControlOutput, INTERNAL_NAMES, PaperGains
@@ -115,6 +116,18 @@ class ChannelController:
         self.fault_time_s: float | None = None
         self.reference_problem = ''
         self.last_reference = (0.0, 0.0, 0.0)     # the reference of the last step
+
+    def reconfigure(self, cfg: ChannelConfig) -> None:
+        """New gains and supervisor limits while running; state and arming are kept."""
+        self.cfg = cfg
+        retune = getattr(self.ctrl, 'retune', None)
+        if retune is not None:
+            retune(cfg.pid if self.kind == 'pid' else dataclasses.replace(
+                cfg.smc, switching='sign' if self.kind == 'smc-sign' else cfg.smc.switching))
+        sp = cfg.supervisor
+        self.guard.max_rate = sp.max_reference_rate_rad_s
+        self.guard.max_accel = sp.max_reference_accel_rad_s2
+        self.supervisor.p = sp
 
     # ---- inputs ------------------------------------------------------------------------------
     def set_reference(self, sample: ReferenceSample) -> GuardResult:

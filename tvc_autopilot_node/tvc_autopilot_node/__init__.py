@@ -1,0 +1,1 @@
+"""Publishes the pitch and yaw nozzle references (step, point-to-point, sine, chirp) with rate and acceleration for the feed-forward."""

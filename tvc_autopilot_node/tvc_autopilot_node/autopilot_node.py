@@ -1,0 +1,130 @@
+"""tvc_autopilot_node: publishes the pitch and yaw nozzle references.
+
+Each channel has its own profile (step / point-to-point with rate and acceleration limits,
+sine, chirp, hold; tvc_core.reference), sampled at ``rate_hz`` with its rate and acceleration
+for the controller's feed-forward, as one trajectory_msgs/JointTrajectory point. A profile
+that would pass the hard stop is clamped with a warning. The profile parameters can be changed
+while the node runs (``ros2 param set``); a change is validated first and refused with the
+reason if it is out of range.
+
+``realtime`` samples on a wall-clock timer, scenario time counted from ``epoch_ns``;
+``lockstep`` samples on the /clock the plant publishes, at every multiple of its period.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.task import Future
+from rcl_interfaces.msg import ParameterDescriptor
+from rosgraph_msgs.msg import Clock as ClockMsg
+from trajectory_msgs.msg import JointTrajectory
+
+from tvc_core.interface import nozzle_joint, RELIABLE
+from tvc_core.params import ChannelConfig, CHANNEL_NAMES
+from tvc_core.reference import Profile, ReferenceClampWarning
+from tvc_core.scenarios import scenario
+from tvc_ros.messages import diagnostic_array, reference_message, stamp_ns, status
+from tvc_ros.params import install_parameter_hooks, ParameterSet
+from tvc_ros.qos import profile, topic_profile
+from tvc_ros.runner import main_for
+
+__all__ = ['AutopilotNode', 'main']
+
+
+def _desc(text: str) -> ParameterDescriptor:
+    return ParameterDescriptor(description=text, read_only=True)
+
+
+class AutopilotNode(Node):
+    """References of both channels at a fixed rate."""
+
+    def __init__(self, defaults: dict[str, ChannelConfig] | None = None) -> None:
+        super().__init__('tvc_autopilot')
+        self.done = Future()
+        base = defaults or scenario('robust').channels
+        self.rate_hz = self.declare_parameter('rate_hz', 100.0,
+                                              _desc('reference rate [Hz]')).value
+        self.clock_mode = self.declare_parameter(
+            'clock_mode', 'realtime', _desc("'realtime' or 'lockstep' (follow /clock)")).value
+        self.epoch_ns = self.declare_parameter(
+            'epoch_ns', 0, _desc('realtime: wall time [ns] of scenario time 0; 0 = start of '
+                                 'the node')).value
+        if self.clock_mode not in ('realtime', 'lockstep'):
+            raise ValueError(f"clock_mode = {self.clock_mode!r}: allowed 'realtime', 'lockstep'")
+        if not (0.0 < self.rate_hz <= 10000.0):
+            raise ValueError(f'rate_hz = {self.rate_hz!r}: allowed (0, 10000] Hz')
+        self.params = [ParameterSet(self, ChannelConfig, f'{ch}.', base[ch],
+                                    sections=('reference', 'actuator'), tunable=('reference.',))
+                       for ch in CHANNEL_NAMES]
+        self.profiles = []
+        self.clamp_warnings = []
+        self._build_profiles()
+        install_parameter_hooks(self, self.params, self._build_profiles)
+        self.joints = [nozzle_joint(ch) for ch in CHANNEL_NAMES]
+        self.period_ns = int(round(1e9 / self.rate_hz))
+        lockstep = self.clock_mode == 'lockstep'
+        self.pub = self.create_publisher(JointTrajectory, '/tvc/reference',
+                                         topic_profile('/tvc/reference', 1000 if lockstep
+                                                       else None))
+        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics',
+                                              topic_profile('/diagnostics'))
+        self.published = 0
+        self.last_ns = None
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        if lockstep:
+            self.create_subscription(ClockMsg, '/clock', self._on_clock, profile(RELIABLE, 1000))
+        else:
+            if self.epoch_ns == 0:
+                self.epoch_ns = self.get_clock().now().nanoseconds
+            self.create_timer(1.0 / self.rate_hz, self._tick, clock=steady)
+        self.create_timer(0.5, self._publish_diagnostics, clock=steady)
+        self.get_logger().info(f'{self.clock_mode} references at {self.rate_hz:g} Hz: ' + ', '.join(
+            f'{ch} {ps.value.reference.profile}' for ch, ps in zip(CHANNEL_NAMES, self.params)))
+
+    def _build_profiles(self) -> None:
+        profiles, notes = [], []
+        for ch, ps in zip(CHANNEL_NAMES, self.params):
+            cfg = ps.value
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter('always', ReferenceClampWarning)
+                profiles.append(Profile(cfg.reference, cfg.actuator.nozzle_limit_rad))
+            for w in caught:
+                notes.append(f'{ch}: {w.message}')
+                self.get_logger().warning(f'{ch}: {w.message}')
+        self.profiles, self.clamp_warnings = profiles, notes
+
+    def _publish(self, ns: int, scenario_s: float) -> None:
+        samples = [p(scenario_s) for p in self.profiles]
+        self.pub.publish(reference_message(
+            ns, self.joints, [s.angle_rad for s in samples], [s.rate_rad_s for s in samples],
+            [s.accel_rad_s2 for s in samples]))
+        self.published += 1
+
+    def _tick(self) -> None:
+        ns = self.get_clock().now().nanoseconds
+        self._publish(ns, (ns - self.epoch_ns) * 1e-9)
+
+    def _on_clock(self, msg: ClockMsg) -> None:
+        ns = stamp_ns(msg.clock)
+        if ns % self.period_ns == 0 and ns != self.last_ns:
+            self.last_ns = ns
+            self._publish(ns, ns * 1e-9)
+
+    def _publish_diagnostics(self) -> None:
+        clamped = [p.clamped for p in self.profiles]
+        level = 'WARN' if self.clamp_warnings or any(clamped) else 'OK'
+        text = '; '.join(self.clamp_warnings) or 'references within limits'
+        self.pub_diag.publish(diagnostic_array(self.get_clock().now().nanoseconds, [
+            status('tvc_autopilot', level, text, values={'published': self.published})]))
+
+
+def main(args=None) -> None:
+    main_for(AutopilotNode, 'tvc_autopilot')
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,1 @@
+"""Bring-up, recording and replay of the tvc-hil suite (tvc hil, tvc record, tvc replay)."""

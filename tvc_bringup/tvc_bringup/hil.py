@@ -1,0 +1,302 @@
+"""``tvc hil``: plant, controller, autopilot and recorder as separate processes, one scenario.
+
+The bring-up writes one ROS parameter file per node from the scenario (tvc_core.scenarios),
+starts the recorder first and the nodes after it, runs the scenario, stops every process
+cleanly (SIGINT, then SIGTERM, then SIGKILL, the recorder last so it sees every message),
+and prints the report of the bag it wrote -- the same report as ``tvc report``.
+
+Run directory ``bags/<run>/`` (or ``--out``): the bag itself (``metadata.yaml``,
+``<run>_0.mcap``) plus ``params/`` (the parameter files), ``logs/`` (each node's output),
+``stats/`` (timing and counts each node wrote on exit) and ``figures/``.
+
+Children start in their own session (a terminal's Ctrl-C reaches only ``tvc hil``, which stops
+them in order) and with a parent-death signal, so none outlives a killed ``tvc hil``.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import yaml
+
+from tvc_core.params import ChannelConfig, CHANNEL_NAMES, to_mapping
+from tvc_core.runbag import channel_constants
+from tvc_core.scenarios import SCENARIOS, scenario
+
+__all__ = ['Bringup', 'NODES', 'node_parameters', 'verb_hil']
+
+# node name -> (python module, parameter sections of ChannelConfig it declares)
+NODES = {
+    'tvc_recorder': ('tvc_bringup.recorder', ()),
+    'tvc_plant': ('tvc_plant_node.plant_node', ('actuator', 'disturbance', 'sensors')),
+    'tvc_controller': ('tvc_controller_node.controller_node',
+                       ('actuator', 'sensors', 'smc', 'pid', 'supervisor', 'reference')),
+    'tvc_autopilot': ('tvc_autopilot_node.autopilot_node', ('reference', 'actuator')),
+}
+STOP_ORDER = ('tvc_autopilot', 'tvc_controller', 'tvc_plant', 'tvc_recorder')
+
+
+def node_parameters(node: str, channels: dict[str, ChannelConfig], extra: dict) -> dict:
+    """The ROS parameter file content of ``node`` for these channel configurations."""
+    params = dict(extra)
+    for ch in CHANNEL_NAMES:
+        tree = to_mapping(channels[ch])
+        params[ch] = {sec: tree[sec] for sec in NODES[node][1]}
+        if not params[ch]:
+            del params[ch]
+    return {node: {'ros__parameters': params}}
+
+
+def _parent_death_signal() -> None:     # runs in the child between fork and exec
+    try:
+        libc = ctypes.CDLL('libc.so.6', use_errno=True)
+        libc.prctl(1, signal.SIGTERM)   # PR_SET_PDEATHSIG
+    except OSError:
+        pass
+
+
+class Bringup:
+    """The processes of one HIL run."""
+
+    def __init__(self, run_dir: str, env: dict | None = None) -> None:
+        self.run_dir = run_dir
+        self.env = dict(os.environ if env is None else env)
+        self.env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+        self.env['PYTHONUNBUFFERED'] = '1'
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.logs = {}
+        for sub in ('params', 'logs', 'stats'):
+            os.makedirs(os.path.join(run_dir, sub), exist_ok=True)
+
+    def path(self, *parts: str) -> str:
+        return os.path.join(self.run_dir, *parts)
+
+    def start(self, node: str, params: dict) -> subprocess.Popen:
+        module = NODES[node][0]
+        pfile = self.path('params', f'{node}.yaml')
+        with open(pfile, 'w', encoding='utf-8') as f:
+            yaml.safe_dump(params, f, sort_keys=False)
+        log = open(self.path('logs', f'{node}.log'), 'w', encoding='utf-8')
+        self.logs[node] = log
+        proc = subprocess.Popen([sys.executable, '-m', module, '--ros-args', '--params-file',
+                                 pfile], stdout=log, stderr=subprocess.STDOUT, env=self.env,
+                                start_new_session=True, preexec_fn=_parent_death_signal)
+        self.procs[node] = proc
+        return proc
+
+    def alive(self, node: str) -> bool:
+        p = self.procs.get(node)
+        return p is not None and p.poll() is None
+
+    def stop(self, node: str, grace_s: float = 5.0) -> int | None:
+        """SIGINT, then SIGTERM, then SIGKILL; the exit status (negative: the signal)."""
+        p = self.procs.get(node)
+        if p is None:
+            return None
+        for sig, wait in ((signal.SIGINT, grace_s), (signal.SIGTERM, 3.0),
+                          (signal.SIGKILL, 3.0)):
+            if p.poll() is not None:
+                break
+            try:
+                p.send_signal(sig)
+            except ProcessLookupError:
+                break
+            try:
+                p.wait(timeout=wait)
+            except subprocess.TimeoutExpired:
+                continue
+        code = p.poll()
+        log = self.logs.pop(node, None)
+        if log is not None:
+            log.close()
+        return code
+
+    def stop_all(self) -> dict:
+        return {n: self.stop(n) for n in STOP_ORDER if n in self.procs}
+
+    def log_tail(self, node: str, lines: int = 5) -> str:
+        try:
+            with open(self.path('logs', f'{node}.log'), encoding='utf-8') as f:
+                return ''.join(f.readlines()[-lines:]).strip()
+        except OSError:
+            return ''
+
+
+def wait_for_file(path: str, timeout_s: float, procs: list[subprocess.Popen]) -> bool:
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if os.path.exists(path):
+            return True
+        if any(p.poll() is not None for p in procs):
+            return False
+        time.sleep(0.05)
+    return False
+
+
+def verb_hil(subparsers) -> None:
+    p = subparsers.add_parser(
+        'hil', help='run plant, controller, autopilot and recorder as processes, then report',
+        description='Start the plant, controller, autopilot and recorder as separate ROS 2 '
+        'processes on one of the paper\'s scenarios, record every topic to bags/<run>/, stop '
+        'them cleanly and print the report of the bag.')
+    p.add_argument('--scenario', choices=SCENARIOS, default='robust')
+    p.add_argument('--clock', choices=('realtime', 'lockstep'), default='realtime')
+    p.add_argument('--controller', choices=('smc', 'smc-sign', 'pid'), default='smc')
+    p.add_argument('--sensors', choices=('realistic', 'ideal'), default='realistic')
+    p.add_argument('--duration', type=float, default=None, metavar='S',
+                   help='scenario time to run (default: the scenario\'s)')
+    p.add_argument('--seed', type=int, default=0)
+    p.add_argument('--rate', type=float, default=1000.0, metavar='HZ',
+                   help='plant and controller rate (default 1000)')
+    p.add_argument('--autopilot-rate', type=float, default=100.0, metavar='HZ')
+    p.add_argument('--out', metavar='DIR', help='run directory (default bags/<run>)')
+    p.add_argument('--startup', type=float, default=3.0, metavar='S',
+                   help='realtime: seconds for the processes to start before scenario time 0')
+    p.add_argument('--json', action='store_true', help='print exactly one JSON object')
+    p.set_defaults(func=run_hil)
+
+
+def run_hil(args) -> int:
+    from tvc_core.cli import print_report, run_report, UserError
+    sc = scenario(args.scenario, args.sensors)
+    channels = sc.channels
+    duration = sc.duration_s if args.duration is None else args.duration
+    if not (duration > 0.0):
+        raise UserError(f'--duration {duration}: must be positive')
+    stamp = time.strftime('%Y%m%d-%H%M%S')
+    run_dir = os.path.abspath(args.out or os.path.join(
+        'bags', f'{args.scenario}-{args.clock}-{args.controller}-{stamp}'))
+    if os.path.exists(os.path.join(run_dir, 'metadata.yaml')):
+        raise UserError(f'{run_dir} already holds a bag; choose another --out')
+    lockstep = args.clock == 'lockstep'
+    b = Bringup(run_dir)
+    stats = {n: b.path('stats', f'{n}.json') for n in NODES}
+    epoch_ns = 0 if lockstep else time.time_ns() + int(args.startup * 1e9)
+    custom = {'source': 'tvc hil', 'scenario': args.scenario, 'controller': args.controller,
+              'clock': args.clock, 'seed': args.seed, 'rate_hz': args.rate,
+              'sensors': args.sensors, 'duration_s': duration, 'epoch_ns': epoch_ns,
+              'channels': {c: channel_constants(channels[c]) for c in channels}}
+    sim_time = {'use_sim_time': True} if lockstep else {}
+    stopping = {'signal': None}
+
+    def on_signal(signum, frame):
+        stopping['signal'] = signum
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    status = 0
+    notes = []
+    try:
+        rec = b.start('tvc_recorder', {'tvc_recorder': {'ros__parameters': {
+            'output': run_dir, 'custom_data': json.dumps(custom),
+            'stats_file': stats['tvc_recorder'], **sim_time}}})
+        mcap = os.path.join(run_dir, f'{os.path.basename(run_dir)}_0.mcap')
+        if not wait_for_file(mcap, 30.0, [rec]):
+            raise UserError(f'the recorder did not start: {b.log_tail("tvc_recorder")}')
+        common = {'clock_mode': args.clock, 'rate_hz': args.rate}
+        b.start('tvc_controller', node_parameters('tvc_controller', channels, {
+            **common, 'controller': args.controller, 'auto_arm': True,
+            'lockstep_reference_period_s': 1.0 / args.autopilot_rate,
+            'stats_file': stats['tvc_controller'], **sim_time}))
+        b.start('tvc_autopilot', node_parameters('tvc_autopilot', channels, {
+            'clock_mode': args.clock, 'rate_hz': args.autopilot_rate, 'epoch_ns': epoch_ns,
+            **sim_time}))
+        plant_extra = {**common, 'seed': args.seed, 'stats_file': stats['tvc_plant'],
+                       'epoch_ns': epoch_ns}
+        if lockstep:
+            plant_extra.update(duration_s=duration, lockstep_min_subscribers=2)
+        plant = b.start('tvc_plant', node_parameters('tvc_plant', channels, plant_extra))
+        if lockstep:
+            limit = time.monotonic() + max(120.0, 30.0 * duration)
+            while plant.poll() is None and stopping['signal'] is None:
+                if time.monotonic() > limit:
+                    notes.append('lockstep run did not finish in time; stopped')
+                    status = 1
+                    break
+                for n in ('tvc_controller', 'tvc_autopilot', 'tvc_recorder'):
+                    if not b.alive(n):
+                        raise UserError(f'{n} exited early: {b.log_tail(n)}')
+                time.sleep(0.05)
+            if plant.poll() not in (None, 0):
+                raise UserError(f'the plant failed: {b.log_tail("tvc_plant")}')
+        else:
+            end_ns = epoch_ns + int((duration + 0.3) * 1e9)
+            while time.time_ns() < end_ns and stopping['signal'] is None:
+                for n in NODES:
+                    if not b.alive(n):
+                        raise UserError(f'{n} exited early: {b.log_tail(n)}')
+                time.sleep(0.05)
+    finally:
+        codes = b.stop_all()
+        for s, h in old.items():
+            signal.signal(s, h)
+    bad = {n: c for n, c in codes.items() if c not in (0, None)}
+    if bad:
+        notes.append('exit status: ' + ', '.join(f'{n} {c}' for n, c in bad.items()))
+    if stopping['signal'] is not None:
+        notes.append(f'interrupted by signal {stopping["signal"]}; reporting what was recorded')
+        status = 130
+    obj = run_report(run_dir)
+    chans = obj.pop('_channels')
+    obj['timing'] = timing_summary(stats, args.rate)
+    obj['warnings'] = obj.get('warnings', []) + notes
+    obj['run_dir'] = run_dir
+    from tvc_core.plots import save_figures
+    save_figures(chans, os.path.join(run_dir, 'figures'), f'{args.scenario}, {args.clock}:')
+    with open(os.path.join(run_dir, 'metrics.json'), 'w', encoding='utf-8') as f:
+        json.dump(obj, f, indent=2)
+    if args.json:
+        print(json.dumps(obj))
+    else:
+        print_report(obj)
+        t = obj['timing']
+        c = t.get('controller') or {}
+        if c:
+            print(f'controller rate {c.get("mean_rate_hz")} Hz, period p50/p99/max '
+                  f'{c.get("period_p50_us")}/{c.get("period_p99_us")}/{c.get("period_max_us")} '
+                  f'us, misses {c.get("deadline_misses")}')
+        r = t.get('recorder') or {}
+        if r:
+            print(f'recorder {r.get("messages")} messages, {r.get("drops")} dropped')
+        print(f'run directory {run_dir}')
+    return status
+
+
+def _r(v, digits=4):
+    return None if v is None else round(float(v), digits)
+
+
+def timing_summary(stats: dict, rate_hz: float) -> dict:
+    """What the nodes wrote about their timing, condensed for the report."""
+    out = {}
+    for node, path in stats.items():
+        try:
+            with open(path, encoding='utf-8') as f:
+                data = json.load(f)
+        except (OSError, ValueError):
+            continue
+        key = node.replace('tvc_', '')
+        if node == 'tvc_recorder':
+            out[key] = {'messages': sum(data['messages'].values()),
+                        'drops': sum(data['drops'].values()), 'cpu_s': _r(data.get('cpu_s')),
+                        'per_topic': data['messages']}
+            continue
+        tm = data.get('timing', {})
+        entry = {'steps': data.get('steps'), 'mean_rate_hz': _r(tm.get('mean_rate_hz')),
+                 'deadline_misses': tm.get('deadline_misses'), 'cpu_s': _r(data.get('cpu_s'))}
+        for name, src in (('period', 'period_us'), ('jitter', 'abs_jitter_us'),
+                          ('work', 'work_us'), ('latency', 'latency_us')):
+            s = tm.get(src) or {}
+            for q in ('p50', 'p99', 'max'):
+                entry[f'{name}_{q}_us'] = _r(s.get(q), 1)
+        if node == 'tvc_controller' and tm.get('mean_rate_hz'):
+            entry['rate_error_pct'] = _r(100.0 * (tm['mean_rate_hz'] - rate_hz) / rate_hz, 3)
+        out[key] = entry
+    return out
+
+

@@ -1,0 +1,208 @@
+"""tvc_recorder: records topics as serialized messages into a rosbag2 (Jazzy, mcap) bag.
+
+What ``ros2 bag record -s mcap`` does, for machines without rosbag2: it discovers topics
+(all of them, or those listed in ``topics``), subscribes to each with a QoS compatible with
+every publisher (reliable only if all publishers are, transient-local likewise, a deep
+history so a burst is not lost), and writes each message's CDR bytes with its receive time
+(the node clock, so ``use_sim_time`` gives simulation time) as log time and the publisher's
+source timestamp as publish time. The offered QoS profiles and type hashes go into the bag.
+
+Drops are counted from gaps in each publisher's sequence numbers. Chunks are flushed at least
+every ``flush_period_s``, so a recorder killed with SIGKILL loses at most that much; SIGINT and
+SIGTERM close the bag properly (summary, metadata.yaml).
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import re
+import time
+
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
+from rclpy.task import Future
+from rcl_interfaces.msg import ParameterDescriptor
+
+from tvc_core.bag import BagError, BagWriter
+from tvc_core.interface import QosSpec
+from tvc_ros.runner import main_for
+
+__all__ = ['RecorderNode', 'main']
+
+
+def _desc(text: str) -> ParameterDescriptor:
+    return ParameterDescriptor(description=text, read_only=True)
+
+
+def _message_class(type_name: str):
+    pkg, kind, name = type_name.split('/')
+    return getattr(importlib.import_module(f'{pkg}.{kind}'), name)
+
+
+def _spec(qos) -> QosSpec:
+    return QosSpec(
+        reliability='reliable' if qos.reliability == ReliabilityPolicy.RELIABLE
+        else 'best_effort',
+        durability='transient_local' if qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
+        else 'volatile',
+        depth=max(1, int(qos.depth)),
+        history='keep_all' if qos.history == HistoryPolicy.KEEP_ALL else 'keep_last')
+
+
+class RecorderNode(Node):
+    """Records the suite's topics into ``output``."""
+
+    def __init__(self) -> None:
+        super().__init__('tvc_recorder')
+        self.done = Future()
+        self.output = self.declare_parameter(
+            'output', '', _desc('bag directory to create (must not exist or be empty)')).value
+        self.topics = list(self.declare_parameter(
+            'topics', [''], _desc('topics to record; empty = all')).value)
+        self.topics = [t for t in self.topics if t]
+        self.exclude = self.declare_parameter(
+            'exclude', '^/rosout$|^/parameter_events$',
+            _desc('regular expression of topics not to record')).value
+        self.depth = self.declare_parameter(
+            'depth', 1000, _desc('history depth of the subscriptions')).value
+        self.discovery_s = self.declare_parameter(
+            'discovery_period_s', 0.2, _desc('how often to look for new topics [s]')).value
+        self.flush_s = self.declare_parameter(
+            'flush_period_s', 0.5, _desc('finish the open chunk at least this often [s]')).value
+        custom = self.declare_parameter(
+            'custom_data', '{}', _desc('JSON object stored as the bag\'s custom_data')).value
+        self.stats_file = self.declare_parameter(
+            'stats_file', '', _desc('write message counts and drops as JSON here on exit')
+        ).value
+        if not self.output:
+            raise ValueError('output: missing value; give the bag directory to create')
+        try:
+            custom_data = {str(k): v if isinstance(v, str) else json.dumps(v)
+                           for k, v in json.loads(custom).items()}
+        except (ValueError, AttributeError):
+            raise ValueError(f'custom_data = {custom!r}: not a JSON object') from None
+        try:
+            self.writer = BagWriter(self.output, custom_data=custom_data)
+        except BagError as exc:
+            raise ValueError(f'output = {self.output!r}: {exc}') from None
+        self.exclude_re = re.compile(self.exclude) if self.exclude else None
+        self.subs = {}
+        self.counts = {}
+        self.drops = {}
+        self.last_seq = {}           # topic -> last publication sequence number
+        self.single_publisher = set()
+        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.last_flush = time.monotonic()
+        self.create_timer(self.discovery_s, self._discover, clock=self.steady)
+        self.create_timer(self.flush_s, self._flush, clock=self.steady)
+        self.create_timer(0.01, self._take_all, clock=self.steady)
+        self._discover()
+        self.get_logger().info(f'recording {"all topics" if not self.topics else self.topics} '
+                               f'into {self.output}')
+
+    def _discover(self) -> None:
+        for name, types in self.get_topic_names_and_types():
+            if name in self.subs or len(types) != 1:
+                continue
+            if self.topics and name not in self.topics:
+                continue
+            if self.exclude_re is not None and self.exclude_re.search(name):
+                continue
+            infos = self.get_publishers_info_by_topic(name)
+            if not infos:
+                continue
+            try:
+                cls = _message_class(types[0])
+            except (ImportError, AttributeError, ValueError):
+                self.get_logger().warning(f'{name}: type {types[0]} not available, skipped')
+                self.subs[name] = None
+                continue
+            offered = [_spec(i.qos_profile) for i in infos]
+            reliable = all(q.reliability == 'reliable' for q in offered)
+            latched = all(q.durability == 'transient_local' for q in offered)
+            qos = QoSProfile(depth=self.depth, history=HistoryPolicy.KEEP_LAST,
+                             reliability=ReliabilityPolicy.RELIABLE if reliable
+                             else ReliabilityPolicy.BEST_EFFORT,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL if latched
+                             else DurabilityPolicy.VOLATILE)
+            try:
+                self.writer.add_topic(name, types[0], offered)
+            except BagError as exc:
+                self.get_logger().warning(f'{name}: {exc}; skipped')
+                self.subs[name] = None
+                continue
+            self.counts[name] = 0
+            self.drops[name] = 0
+            if len(infos) == 1:
+                self.single_publisher.add(name)
+            self.subs[name] = self.create_subscription(
+                cls, name, lambda data, info, topic=name: self._on_message(topic, data, info),
+                qos, raw=True)
+            self.get_logger().info(f'recording {name} ({types[0]}, '
+                                   f'{"reliable" if reliable else "best effort"})')
+
+    def _on_message(self, topic: str, data: bytes, info: dict) -> None:
+        self._record(topic, data, info)
+        self._take_all()
+
+    def _take_all(self) -> None:
+        """Take every queued message of every topic now: one executor wake-up records a
+        burst (rclpy's executor costs tens of microseconds per message it dispatches)."""
+        for topic, sub in self.subs.items():
+            if sub is None:
+                continue
+            with sub.handle:
+                while True:
+                    taken = sub.handle.take_message(sub.msg_type, True)
+                    if taken is None:
+                        break
+                    self._record(topic, *taken)
+
+    def _record(self, topic: str, data: bytes, info: dict) -> None:
+        now = self.get_clock().now().nanoseconds
+        seq = info.get('publication_sequence_number')
+        if seq and topic in self.single_publisher:
+            # sequence numbers count per publisher: gaps are drops where there is only one
+            last = self.last_seq.get(topic)
+            if last is not None and seq > last + 1:
+                self.drops[topic] += seq - last - 1
+            if last is None or seq > last:
+                self.last_seq[topic] = seq
+        self.writer.write(topic, data, log_time_ns=now,
+                          publish_time_ns=info.get('source_timestamp') or now)
+        self.counts[topic] += 1
+
+    def _flush(self) -> None:
+        self.writer.flush()
+
+    def drain(self, executor, quiet_s: float = 0.3, limit_s: float = 5.0) -> None:
+        """Take what is still queued (until ``quiet_s`` without a message), before closing."""
+        end = time.monotonic() + limit_s
+        last_total, last_change = -1, time.monotonic()
+        while time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.05)
+            total = sum(self.counts.values())
+            if total != last_total:
+                last_total, last_change = total, time.monotonic()
+            elif time.monotonic() - last_change >= quiet_s:
+                break
+
+    def close(self) -> None:
+        self.writer.close()
+        total = sum(self.counts.values())
+        self.get_logger().info(f'bag closed: {total} messages, '
+                               f'{sum(self.drops.values())} dropped, in {self.output}')
+        if self.stats_file:
+            with open(self.stats_file, 'w', encoding='utf-8') as f:
+                json.dump({'node': 'tvc_recorder', 'messages': self.counts,
+                           'drops': self.drops, 'cpu_s': time.process_time()}, f, indent=2)
+
+
+def main(args=None) -> None:
+    main_for(RecorderNode, 'tvc_recorder', executor='single')
+
+
+if __name__ == '__main__':
+    main()

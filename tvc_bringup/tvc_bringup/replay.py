@@ -1,0 +1,130 @@
+"""``tvc replay``: republish a bag's messages on their topics with their recorded timing.
+
+As ``ros2 bag play`` does: each topic gets a publisher with the QoS it was recorded with (the
+first offered profile), messages go out as the recorded CDR bytes in log-time order, spaced by
+their log times divided by ``--rate``; ``--topics`` selects topics, ``--loop`` starts over at
+the end, ``--clock`` also publishes /clock from the log times. A damaged bag ends with one line
+and exit status 2; a truncated one replays up to its last complete chunk, with a warning.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+import time
+import warnings
+
+__all__ = ['verb_replay', 'replay']
+
+
+def verb_replay(subparsers) -> None:
+    p = subparsers.add_parser(
+        'replay', help='republish a bag on its topics with the recorded timing',
+        description='Republish the messages of a bag (from tvc hil, tvc sim --out or ros2 bag '
+        'record) on their topics, with their recorded QoS and timing, like ros2 bag play.')
+    p.add_argument('bag', help='bag directory (or its .mcap file)')
+    p.add_argument('--rate', type=float, default=1.0, help='speed factor (default 1.0)')
+    p.add_argument('--topics', nargs='+', metavar='TOPIC', help='only these topics')
+    p.add_argument('--loop', action='store_true', help='start again at the end')
+    p.add_argument('--clock', action='store_true', help='also publish /clock from log times')
+    p.add_argument('--start-delay', type=float, default=1.0, metavar='S',
+                   help='seconds to wait for subscribers before the first message')
+    p.set_defaults(func=_run)
+
+
+def _qos(profile_yaml: str):
+    import yaml
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    try:
+        profiles = yaml.safe_load(profile_yaml) or []
+        first = profiles[0] if profiles else {}
+    except (ValueError, yaml.YAMLError, IndexError, TypeError, KeyError):
+        first = {}
+    rel = str(first.get('reliability', 'reliable'))
+    dur = str(first.get('durability', 'volatile'))
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=max(10, int(first.get('depth', 10) or 10)),
+        reliability=ReliabilityPolicy.BEST_EFFORT if rel in ('best_effort', '2')
+        else ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if dur in ('transient_local', '1')
+        else DurabilityPolicy.VOLATILE)
+
+
+def replay(bag: str, rate: float = 1.0, topics: list[str] | None = None, loop: bool = False,
+           clock: bool = False, start_delay: float = 1.0, log=print) -> int:
+    """Replay ``bag``; returns the number of messages published."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    from tvc_core.bag import BagError, BagReader
+    from tvc_core.cli import UserError
+    from tvc_ros.runner import ros_environment
+    if not rate > 0.0:
+        raise UserError(f'--rate {rate}: must be positive')
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter('always')
+        reader = BagReader(bag)
+    for w in caught:
+        log(f'warning: {w.message}')
+    known = {t.name: t for t in reader.topics}
+    wanted = list(known) if not topics else topics
+    missing = [t for t in wanted if t not in known]
+    if missing:
+        raise UserError(f'topic {missing[0]} is not in the bag (it has: {", ".join(known)})')
+    ros_environment()
+    rclpy.init()
+    node = rclpy.create_node('tvc_replay')
+    pubs = {}
+    published = 0
+    try:
+        for name in wanted:
+            info = known[name]
+            pkg, kind, typ = info.type.split('/')
+            try:
+                cls = getattr(importlib.import_module(f'{pkg}.{kind}'), typ)
+            except (ImportError, AttributeError):
+                log(f'warning: {name}: type {info.type} not installed, not replayed')
+                continue
+            pubs[name] = node.create_publisher(cls, name, _qos(info.offered_qos_profiles))
+        clock_pub = None
+        if clock:
+            from rosgraph_msgs.msg import Clock
+            clock_pub = node.create_publisher(Clock, '/clock', 10)
+        time.sleep(start_delay)
+        while True:
+            t0_wall = None
+            t0_log = None
+            for m in reader.messages(list(pubs)):
+                if t0_wall is None:
+                    t0_wall, t0_log = time.monotonic(), m.log_time_ns
+                target = t0_wall + (m.log_time_ns - t0_log) * 1e-9 / rate
+                delay = target - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+                if clock_pub is not None:
+                    from rosgraph_msgs.msg import Clock
+                    msg = Clock()
+                    msg.clock.sec, msg.clock.nanosec = divmod(m.log_time_ns, 1_000_000_000)
+                    clock_pub.publish(msg)
+                pubs[m.topic].publish(m.data)
+                published += 1
+                if not rclpy.ok():
+                    return published
+            if not loop:
+                break
+        for p in pubs.values():      # let reliable subscribers take the tail
+            p.wait_for_all_acked(rclpy.duration.Duration(seconds=2.0))
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except BagError:
+        raise
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return published
+
+
+def _run(args) -> int:
+    n = replay(args.bag, args.rate, args.topics, args.loop, args.clock, args.start_delay,
+               log=lambda s: print(s, file=sys.stderr))
+    print(f'replayed {n} messages from {args.bag}')
+    return 0

@@ -1,0 +1,1 @@
+"""The sliding-mode controller (and PID baseline) of both TVC channels at a fixed rate, with reference guard, sensor supervision and arming."""

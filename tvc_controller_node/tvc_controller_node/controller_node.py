@@ -1,0 +1,305 @@
+"""tvc_controller_node: the sliding-mode controller (or the PID baseline) for both channels.
+
+It reads the motor encoder and nozzle transducer of each channel (sensor_msgs/JointState) and
+the autopilot's reference (trajectory_msgs/JointTrajectory), runs
+:class:`tvc_core.supervisor.ChannelController` per channel -- the same code ``tvc sim`` runs --
+and publishes the motor torque commands, its internals for plotting, and its health.
+
+Clock modes
+-----------
+``realtime``
+    A timer at ``rate_hz`` (wall clock) computes from the latest samples; samples older than
+    ``supervisor.sensor_timeout_periods`` periods put the channel in its safe state.
+``lockstep``
+    The controller answers every sensor sample: once both sensor messages of a stamp and the
+    reference due at that stamp (``lockstep_reference_period_s``) are in, it computes and
+    publishes the command with the same stamp. The same inputs always give the same command.
+
+Arming: the motor is driven only while armed. ``auto_arm`` arms each channel on its first
+consistent sample with a valid reference (what ``tvc hil`` uses); ``~/arm``
+(std_srvs/SetBool) arms or disarms by hand. After a fault only ``~/arm`` drives again.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.task import Future
+from rcl_interfaces.msg import ParameterDescriptor
+from sensor_msgs.msg import JointState
+from std_srvs.srv import SetBool
+from trajectory_msgs.msg import JointTrajectory
+
+from tvc_core.controllers import INTERNAL_NAMES
+from tvc_core.interface import (CONTROLLER_STATE_NAMES, motor_joint, nozzle_joint, RELIABLE)
+from tvc_core.params import ChannelConfig, CHANNEL_NAMES
+from tvc_core.reference import ReferenceSample
+from tvc_core.scenarios import scenario
+from tvc_core.sensors import SensorSample
+from tvc_core.supervisor import ARMED, ChannelController, FAULT
+from tvc_core.timing import LoopStats
+from tvc_ros.messages import (diagnostic_array, JointValues, MessageError, NamedValues,
+                              parse_joint_positions, parse_reference, status)
+from tvc_ros.params import install_parameter_hooks, ParameterSet
+from tvc_ros.qos import profile, topic_profile
+from tvc_ros.runner import main_for
+
+__all__ = ['ControllerNode', 'main']
+
+LOCKSTEP_DEPTH = 1000
+KINDS = ('smc', 'smc-sign', 'pid')
+
+
+def _desc(text: str, read_only: bool = True) -> ParameterDescriptor:
+    return ParameterDescriptor(description=text, read_only=read_only)
+
+
+class ControllerNode(Node):
+    """Both channels' controllers, supervisors and arming."""
+
+    def __init__(self, defaults: dict[str, ChannelConfig] | None = None) -> None:
+        super().__init__('tvc_controller')
+        self.done = Future()
+        base = defaults or scenario('robust').channels
+        self.kind = self.declare_parameter(
+            'controller', 'smc', _desc("'smc' (sliding mode, continuous), 'smc-sign' (with a "
+                                       "sign() term) or 'pid' (baseline)")).value
+        self.rate_hz = self.declare_parameter(
+            'rate_hz', 1000.0, _desc('control rate [Hz]')).value
+        self.clock_mode = self.declare_parameter(
+            'clock_mode', 'realtime', _desc("'realtime' (timer on the wall clock) or "
+                                            "'lockstep' (answer every sensor sample)")).value
+        self.auto_arm = self.declare_parameter(
+            'auto_arm', False, _desc('arm on the first consistent sample with a reference')
+        ).value
+        delay = self.declare_parameter(
+            'delay_samples', 1, _desc('computation delay the observer models [samples]')).value
+        self.ref_period_ns = int(round(1e9 * self.declare_parameter(
+            'lockstep_reference_period_s', 0.01,
+            _desc('lockstep: period of the autopilot, to know which reference a step needs [s]'
+                  )).value))
+        self.stats_file = self.declare_parameter(
+            'stats_file', '', _desc('write timing statistics as JSON here on exit')).value
+        if self.kind not in KINDS:
+            raise ValueError(f'controller = {self.kind!r}: allowed {", ".join(KINDS)}')
+        if self.clock_mode not in ('realtime', 'lockstep'):
+            raise ValueError(f"clock_mode = {self.clock_mode!r}: allowed 'realtime', 'lockstep'")
+        if not (0.0 < self.rate_hz <= 100000.0):
+            raise ValueError(f'rate_hz = {self.rate_hz!r}: allowed (0, 100000] Hz')
+        self.lockstep = self.clock_mode == 'lockstep'
+        self.params = [ParameterSet(self, ChannelConfig, f'{ch}.', base[ch],
+                                    sections=('actuator', 'sensors', 'smc', 'pid', 'supervisor',
+                                              'reference'),
+                                    tunable=('smc.k', 'smc.eta', 'smc.lambda', 'smc.k_prime',
+                                             'smc.adaptation_band', 'smc.switching_gain',
+                                             'pid.', 'supervisor.'))
+                       for ch in CHANNEL_NAMES]
+        self.T = 1.0 / self.rate_hz
+        self.channels = [ChannelController(self.kind, ps.value, self.T, delay_samples=delay,
+                                           auto_arm=self.auto_arm) for ps in self.params]
+        install_parameter_hooks(self, self.params, self._apply_parameters)
+        self.motor_names = [motor_joint(ch) for ch in CHANNEL_NAMES]
+        self.nozzle_names = [nozzle_joint(ch) for ch in CHANNEL_NAMES]
+        sets = base[CHANNEL_NAMES[0]].smc.fuzzy_sets
+        self.state_names = CONTROLLER_STATE_NAMES(sets)
+        self.rho_count = sets * sets
+
+        depth = LOCKSTEP_DEPTH if self.lockstep else None
+        sensor_qos = profile(RELIABLE, depth) if self.lockstep else \
+            topic_profile('/tvc/motor/joint_states')
+        self.create_subscription(JointState, '/tvc/motor/joint_states', self._on_motor,
+                                 sensor_qos)
+        self.create_subscription(JointState, '/tvc/nozzle/joint_states', self._on_nozzle,
+                                 sensor_qos)
+        self.create_subscription(JointTrajectory, '/tvc/reference', self._on_reference,
+                                 topic_profile('/tvc/reference', depth))
+        self.pub_cmd = self.create_publisher(JointState, '/tvc/motor/torque_command',
+                                             topic_profile('/tvc/motor/torque_command', depth))
+        self.pub_state = self.create_publisher(JointState, '/tvc/controller/state',
+                                               topic_profile('/tvc/controller/state', depth))
+        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics',
+                                              topic_profile('/diagnostics'))
+        self.msg_cmd = JointValues(self.motor_names)
+        self.msg_state = NamedValues(self.state_names)
+        self.create_service(SetBool, '~/arm', self._on_arm)
+
+        self.motor = {}        # stamp -> (positions, velocities); realtime keeps the latest
+        self.nozzle = {}
+        self.latest_ref_ns = -1
+        self.last_answered = None     # (stamp, command message) of the last lockstep step
+        self.problems = {}            # what went wrong with inputs, for /diagnostics
+        self.rejected = {'motor': 0, 'nozzle': 0, 'reference': 0}
+        self.stats = LoopStats(self.T)
+        self.steps = 0
+        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
+        if not self.lockstep:
+            self.create_timer(self.T, self._tick, clock=self.steady)
+        self.create_timer(0.5, self._publish_diagnostics, clock=self.steady)
+        self.get_logger().info(f'{self.kind} at {self.rate_hz:g} Hz, {self.clock_mode}, '
+                               f'auto_arm {self.auto_arm}')
+
+    # ---- parameters ------------------------------------------------------------------------
+    def _apply_parameters(self) -> None:
+        for cc, ps in zip(self.channels, self.params):
+            cc.reconfigure(ps.value)
+
+    # ---- inputs ------------------------------------------------------------------------------
+    def _sensor(self, msg: JointState, which: str, names: list[str], store: dict) -> int | None:
+        try:
+            stamp, pos, vel = parse_joint_positions(msg, names, f'{which} sensors', True)
+        except MessageError as exc:
+            self.rejected[which] += 1
+            self.problems[which] = str(exc)
+            return None
+        if self.lockstep:
+            store[stamp] = (pos, vel)
+        else:
+            store.clear()
+            store[stamp] = (pos, vel)
+        return stamp
+
+    def _on_motor(self, msg: JointState) -> None:
+        stamp = self._sensor(msg, 'motor', self.motor_names, self.motor)
+        if self.lockstep and stamp is not None:
+            self._lockstep_try(stamp)
+
+    def _on_nozzle(self, msg: JointState) -> None:
+        stamp = self._sensor(msg, 'nozzle', self.nozzle_names, self.nozzle)
+        if self.lockstep and stamp is not None:
+            self._lockstep_try(stamp)
+
+    def _on_reference(self, msg: JointTrajectory) -> None:
+        try:
+            stamp, refs = parse_reference(msg, self.nozzle_names)
+        except MessageError as exc:
+            self.rejected['reference'] += 1
+            self.problems['reference'] = f'{exc}; keeping the last valid reference'
+            return
+        for cc, ch, (angle, rate, acc) in zip(self.channels, CHANNEL_NAMES, refs):
+            result = cc.set_reference(ReferenceSample(stamp * 1e-9, angle, rate, acc))
+            if not result.accepted:
+                self.rejected['reference'] += 1
+            if result.reason:
+                self.problems[f'reference {ch}'] = result.reason
+        self.latest_ref_ns = max(self.latest_ref_ns, stamp)
+        if self.lockstep:
+            for s in sorted(set(self.motor) & set(self.nozzle)):
+                self._lockstep_try(s)
+
+    def _on_arm(self, request: SetBool.Request, response: SetBool.Response):
+        if request.data:
+            results = [cc.arm() for cc in self.channels]
+            response.success = all(ok for ok, _ in results)
+            response.message = '; '.join(f'{ch}: {why}' for ch, (_, why)
+                                         in zip(CHANNEL_NAMES, results))
+        else:
+            for cc in self.channels:
+                cc.disarm()
+            response.success, response.message = True, 'disarmed'
+        self.get_logger().info(f'arm request {request.data}: {response.message}')
+        return response
+
+    # ---- control -------------------------------------------------------------------------------
+    def _control(self, stamp: int) -> JointState:
+        t0 = time.perf_counter()
+        t = stamp * 1e-9
+        mpos, mvel = self.motor[stamp]
+        npos, nvel = self.nozzle[stamp]
+        torques, values = [], []
+        for c, cc in enumerate(self.channels):
+            y = SensorSample(t, mpos[c], npos[c], mvel[c], nvel[c])
+            out = cc.step(y)
+            torques.append(out.torque_nm)
+            values.extend(out.internals)
+            rho = cc.adaptive_parameters if cc.state == ARMED else []
+            values.extend(rho if len(rho) == self.rho_count else [math.nan] * self.rho_count)
+        cmd = self.msg_cmd.fill(stamp, effort=torques)
+        self.pub_cmd.publish(cmd)
+        self.pub_state.publish(self.msg_state.fill_values(stamp, values))
+        self.steps += 1
+        self.stats.work(time.perf_counter() - t0)
+        return cmd
+
+    def _tick(self) -> None:
+        self.stats.tick(time.perf_counter())
+        now_ns = self.get_clock().now().nanoseconds
+        stamp = next(iter(self.motor), None)
+        nstamp = next(iter(self.nozzle), None)
+        timeout_ns = int(self.channels[0].cfg.supervisor.sensor_timeout_periods * self.T * 1e9)
+        fresh = stamp is not None and nstamp is not None and \
+            now_ns - min(stamp, nstamp) <= timeout_ns
+        if not fresh:
+            for cc in self.channels:
+                if stamp is not None or cc.state == ARMED:
+                    age = 'never' if stamp is None else f'{(now_ns - stamp) * 1e-6:.1f} ms ago'
+                    cc.fault(f'sensor samples stale (last {age})', now_ns * 1e-9)
+            torques = [0.0] * len(self.channels)
+            self.pub_cmd.publish(self.msg_cmd.fill(now_ns, effort=torques))
+            return
+        if nstamp != stamp:     # both topics of one plant step carry the same stamp
+            self.nozzle = {stamp: self.nozzle[nstamp]}
+        self._control(stamp)
+        self.stats.latency(max(0.0, (self.get_clock().now().nanoseconds - stamp) * 1e-9))
+
+    def _lockstep_try(self, stamp: int) -> None:
+        if self.last_answered is not None and stamp <= self.last_answered[0]:
+            if stamp == self.last_answered[0] and stamp in self.motor and stamp in self.nozzle:
+                self.pub_cmd.publish(self.last_answered[1])      # the plant asked again
+                del self.motor[stamp], self.nozzle[stamp]
+            return
+        if stamp not in self.motor or stamp not in self.nozzle:
+            return
+        due = (stamp // self.ref_period_ns) * self.ref_period_ns
+        if self.latest_ref_ns < due:
+            return                   # the reference of this step is not in yet
+        self.stats.tick(time.perf_counter())
+        cmd = self._control(stamp)
+        self.last_answered = (stamp, cmd)
+        for store in (self.motor, self.nozzle):
+            for s in [s for s in store if s <= stamp]:
+                del store[s]
+
+    # ---- health ------------------------------------------------------------------------------
+    def _publish_diagnostics(self) -> None:
+        statuses = []
+        for ch, cc in zip(CHANNEL_NAMES, self.channels):
+            level = {ARMED: 'OK', FAULT: 'ERROR'}.get(cc.state, 'WARN')
+            text = cc.reason
+            if cc.state == ARMED and cc.reference_problem:
+                level, text = 'WARN', cc.reference_problem
+            statuses.append(status(f'tvc_controller: {ch}', level, text, values={
+                'state': cc.state, 'faults': cc.faults, 'controller': self.kind,
+                'reference_problem': cc.reference_problem or 'none'}))
+        worst = 'WARN' if any(self.rejected.values()) else 'OK'
+        statuses.append(status('tvc_controller: inputs', worst,
+                               '; '.join(f'{k}: {v}' for k, v in self.problems.items())
+                               or 'all inputs valid', values={
+                                   **{f'rejected_{k}': v for k, v in self.rejected.items()},
+                                   'steps': self.steps,
+                                   'deadline_misses': self.stats.misses,
+                                   'mean_rate_hz': f'{self.stats.rate_hz or 0.0:.2f}'}))
+        self.pub_diag.publish(diagnostic_array(self.get_clock().now().nanoseconds, statuses))
+
+    def close(self) -> None:
+        if self.stats_file:
+            report = {'node': 'tvc_controller', 'controller': self.kind,
+                      'clock_mode': self.clock_mode, 'steps': self.steps,
+                      'states': {ch: cc.state for ch, cc in zip(CHANNEL_NAMES, self.channels)},
+                      'faults': {ch: cc.faults for ch, cc in zip(CHANNEL_NAMES, self.channels)},
+                      'rejected': self.rejected, 'cpu_s': time.process_time(),
+                      'timing': self.stats.report()}
+            with open(self.stats_file, 'w', encoding='utf-8') as f:
+                json.dump(report, f, indent=2)
+
+
+def main(args=None) -> None:
+    main_for(ControllerNode, 'tvc_controller')
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,345 @@
+"""A run as a bag and back: ``tvc sim --out`` writes the suite's topics, ``tvc report`` reads them.
+
+The sim writes exactly the topics, types and stamps the ROS suite records (interface contract),
+so one reader serves both. Reading aligns every topic on the header stamps of the ground truth
+(or, from a real rig, of the nozzle transducer) and rebuilds one
+:class:`~tvc_core.sim.ChannelRun` per channel; the reference at each stamp is the autopilot's,
+passed through the same guard and extrapolation the controller applies.
+
+The bag's ``custom_data['tvc']`` (JSON) carries what the topics do not: scenario, controller,
+the scenario's time origin and duration, and per-channel constants (torque constant, limits).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .bag import BagError, BagReader, BagWriter, joint_state_arrays_many, JointStateEncoder
+from .interface import (CONTROLLER_STATE_NAMES, motor_joint, nozzle_joint, SIM_LOAD_NAMES,
+                        topic)
+from .controllers import INTERNAL_NAMES
+from .params import ActuatorParams, ChannelConfig, CHANNEL_NAMES, ReferenceParams
+from .reference import ReferenceSample
+from .sim import ChannelRun, SimResult
+
+__all__ = ['write_run', 'read_run', 'RunData', 'channel_constants', 'CUSTOM_KEY']
+
+CUSTOM_KEY = 'tvc'
+SUITE_TOPICS = ('/tvc/motor/joint_states', '/tvc/nozzle/joint_states',
+                '/tvc/motor/torque_command', '/tvc/reference', '/tvc/controller/state',
+                '/tvc/sim/joint_states', '/tvc/sim/loads')
+
+
+def channel_constants(cfg: ChannelConfig) -> dict:
+    """Per-channel constants a report needs and the topics do not carry."""
+    return {'torque_constant_nm_per_a': cfg.actuator.torque_constant_nm_per_a,
+            'torque_limit_nm': cfg.actuator.torque_limit_nm,
+            'nozzle_limit_rad': cfg.actuator.nozzle_limit_rad,
+            'moment_arm_m': cfg.actuator.moment_arm_m,
+            'reference_margin_rad': cfg.reference.limit_margin_rad,
+            'fuzzy_sets': cfg.smc.fuzzy_sets,
+            'max_reference_rate_rad_s': cfg.supervisor.max_reference_rate_rad_s,
+            'max_reference_accel_rad_s2': cfg.supervisor.max_reference_accel_rad_s2,
+            'reference_timeout_s': cfg.supervisor.reference_timeout_s}
+
+
+def _stamp(ns: int) -> dict:
+    return {'sec': ns // 1_000_000_000, 'nanosec': ns % 1_000_000_000}
+
+
+def write_run(result: SimResult, bag_dir: str, configs: dict[str, ChannelConfig]) -> None:
+    """Write ``result`` as a bag of the suite's topics, stamped with simulation time."""
+    names = list(result.channels)
+    runs = [result.channels[n] for n in names]
+    n = len(runs[0].t)
+    period = int(round(1e9 / result.rate_hz))
+    ap_every = max(1, int(round(result.rate_hz / result.meta.get('autopilot_rate_hz', 100.0))))
+    sets = configs[names[0]].smc.fuzzy_sets
+    custom = {'source': 'tvc sim', 'scenario': result.scenario, 'controller': result.controller,
+              'seed': result.seed, 'rate_hz': result.rate_hz, 'sensors': result.sensors,
+              'duration_s': result.duration_s, 'epoch_ns': 0,
+              'channels': {c: channel_constants(configs[c]) for c in names}}
+    state_names = [f'{c}/{q}' for c in names for q in list(INTERNAL_NAMES)
+                   + [f'rho_{i}_{j}' for i in range(sets) for j in range(sets)]]
+    load_names = [x for x in SIM_LOAD_NAMES if x.split('/')[0] in names]
+    ideal = all(configs[c].sensors.model == 'ideal' for c in names)
+    motor_names = [motor_joint(c) for c in names]
+    nozzle_names = [nozzle_joint(c) for c in names]
+    enc = {'/tvc/motor/joint_states': JointStateEncoder(motor_names),
+           '/tvc/nozzle/joint_states': JointStateEncoder(nozzle_names),
+           '/tvc/sim/joint_states': JointStateEncoder(
+               [j for c in names for j in (motor_joint(c), nozzle_joint(c))]),
+           '/tvc/motor/torque_command': JointStateEncoder(motor_names),
+           '/tvc/controller/state': JointStateEncoder(state_names),
+           '/tvc/sim/loads': JointStateEncoder(load_names)}
+    # per-sample rows, built with numpy, then packed message by message
+    measured_m = np.column_stack([r.measured[:, 0] for r in runs])
+    measured_n = np.column_stack([r.measured[:, 1] for r in runs])
+    rates_m = np.column_stack([r.state[:, 1] for r in runs])
+    rates_n = np.column_stack([r.state[:, 3] for r in runs])
+    truth_pos = np.column_stack([r.state[:, i] for r in runs for i in (0, 2)])
+    truth_vel = np.column_stack([r.state[:, i] for r in runs for i in (1, 3)])
+    truth_eff = np.column_stack([col for r in runs for col in (
+        np.concatenate([[0.0], r.applied_nm[:-1]]), r.shaft_torque_nm)])
+    commands = np.column_stack([r.command_nm for r in runs])
+    state_vals = np.column_stack([col for r in runs for col in (
+        [r.internals[q] for q in INTERNAL_NAMES]
+        + (list(r.adaptive.T) if r.adaptive.size else [np.full(n, math.nan)] * sets * sets))])
+    load_vals = np.column_stack([col for r in runs for col in (
+        r.applied_nm, r.shaft_torque_nm, r.friction_nm, r.disturbance_nm, r.at_stop)])
+    with BagWriter(bag_dir, custom_data={CUSTOM_KEY: json.dumps(custom)}) as bag:
+        for name in SUITE_TOPICS:
+            spec = topic(name)
+            bag.add_topic(name, spec.type, spec.qos)
+        for k in range(n):
+            ns = k * period
+            if k % ap_every == 0:
+                bag.write_message('/tvc/reference', {
+                    'header': {'stamp': _stamp(ns), 'frame_id': ''},
+                    'joint_names': nozzle_names,
+                    'points': [{'positions': [r.ref[k, 0] for r in runs],
+                                'velocities': [r.ref[k, 1] for r in runs],
+                                'accelerations': [r.ref[k, 2] for r in runs],
+                                'effort': [], 'time_from_start': {'sec': 0, 'nanosec': 0}}]},
+                    log_time_ns=ns, publish_time_ns=ns)
+            rows = (('/tvc/motor/joint_states', (measured_m[k], rates_m[k] if ideal else ())),
+                    ('/tvc/nozzle/joint_states', (measured_n[k], rates_n[k] if ideal else ())),
+                    ('/tvc/sim/joint_states', (truth_pos[k], truth_vel[k], truth_eff[k])),
+                    ('/tvc/motor/torque_command', ((), (), commands[k])),
+                    ('/tvc/controller/state', (state_vals[k],)),
+                    ('/tvc/sim/loads', (load_vals[k],)))
+            for name, arrays in rows:
+                bag.write(name, enc[name].encode(ns, *arrays), log_time_ns=ns,
+                          publish_time_ns=ns)
+
+
+@dataclass
+class RunData:
+    """What :func:`read_run` found: header fields for the report, channels, warnings."""
+
+    header: dict
+    channels: dict
+    warnings: list = field(default_factory=list)
+
+
+def _align(grid: np.ndarray, stamps: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """Rows of ``values`` whose stamp equals each grid stamp (NaN where none does)."""
+    stamps, first = np.unique(stamps, return_index=True)       # retransmitted steps: keep one
+    values = values[first]
+    out = np.full((len(grid),) + values.shape[1:], np.nan)
+    if len(stamps) == 0:
+        return out
+    idx = np.clip(np.searchsorted(stamps, grid), 0, len(stamps) - 1)
+    hit = stamps[idx] == grid
+    out[hit] = values[idx[hit]]
+    return out
+
+
+def _columns(names: np.ndarray, wanted: list[str]) -> list[int | None]:
+    lookup = {str(n): i for i, n in enumerate(names)}
+    return [lookup.get(w) for w in wanted]
+
+
+def _pick(array: np.ndarray, cols: list[int | None]) -> np.ndarray:
+    out = np.full((array.shape[0], len(cols)), np.nan)
+    for j, c in enumerate(cols):
+        if c is not None:
+            out[:, j] = array[:, c]
+    return out
+
+
+def _reference_series(reader: BagReader, grid_ns: np.ndarray, channels: list[str],
+                      constants: dict) -> dict[str, np.ndarray]:
+    """The guarded, extrapolated reference of each channel at each grid stamp."""
+    from .supervisor import ChannelController
+    ctrls = {}
+    for c in channels:
+        k = constants.get(c, {})
+        act = dataclasses.replace(ActuatorParams(),
+                                  nozzle_limit_rad=k.get('nozzle_limit_rad',
+                                                         ActuatorParams().nozzle_limit_rad))
+        cfg = ChannelConfig(actuator=act, reference=dataclasses.replace(
+            ReferenceParams(), limit_margin_rad=k.get('reference_margin_rad',
+                                                      ReferenceParams().limit_margin_rad)))
+        sup = cfg.supervisor
+        cfg = dataclasses.replace(cfg, supervisor=dataclasses.replace(
+            sup, max_reference_rate_rad_s=k.get('max_reference_rate_rad_s',
+                                                sup.max_reference_rate_rad_s),
+            max_reference_accel_rad_s2=k.get('max_reference_accel_rad_s2',
+                                             sup.max_reference_accel_rad_s2),
+            reference_timeout_s=k.get('reference_timeout_s', sup.reference_timeout_s)))
+        ctrls[c] = ChannelController('pid', cfg, 1e-3)
+    refs = []
+    for m in reader.decoded('/tvc/reference'):
+        msg = m.message
+        ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        if len(msg.points) != 1:
+            continue
+        p = msg.points[0]
+        names = list(msg.joint_names)
+        row = {}
+        for c in channels:
+            j = nozzle_joint(c)
+            if j in names and len(p.positions) == len(names):
+                i = names.index(j)
+                vel = p.velocities[i] if len(p.velocities) == len(names) else 0.0
+                acc = p.accelerations[i] if len(p.accelerations) == len(names) else 0.0
+                row[c] = (p.positions[i], vel, acc)
+        refs.append((ns, row))
+    refs.sort(key=lambda r: r[0])
+    out = {c: np.full((len(grid_ns), 3), np.nan) for c in channels}
+    j = 0
+    for i, g in enumerate(grid_ns):
+        while j < len(refs) and refs[j][0] <= g:
+            ns, row = refs[j]
+            for c, v in row.items():
+                ctrls[c].set_reference(ReferenceSample(ns * 1e-9, *v))
+            j += 1
+        for c in channels:
+            if ctrls[c].reference is not None:
+                out[c][i] = ctrls[c].reference_at(g * 1e-9)
+    return out
+
+
+def _custom_data(reader: BagReader) -> dict:
+    """custom_data of metadata.yaml, or of the MCAP's rosbag2 record when the file is gone."""
+    meta = reader.metadata
+    if isinstance(meta, dict) and meta.get('custom_data'):
+        return dict(meta['custom_data'])
+    import yaml
+    record = reader.mcap_metadata.get('rosbag2', {}).get('serialized_metadata')
+    if record:
+        try:
+            data = yaml.safe_load(record) or {}
+        except yaml.YAMLError:
+            return {}
+        data = data.get('rosbag2_bagfile_information', data)
+        return dict(data.get('custom_data') or {})
+    return {}
+
+
+def read_run(bag: str) -> RunData:
+    """Rebuild the channels of a run from a bag (suite recording, tvc sim, or a real rig)."""
+    import warnings as _w
+    with _w.catch_warnings(record=True) as caught:
+        _w.simplefilter('always')
+        reader = BagReader(bag)
+    notes = [str(w.message) for w in caught]
+    if reader.truncated:
+        notes.insert(0, 'the bag was cut short (no MCAP summary): reporting the data up to the '
+                     'last complete chunk; `tvc bag reindex` repairs it')
+    topics = {t.name for t in reader.topics}
+    custom = {}
+    raw = _custom_data(reader).get(CUSTOM_KEY)
+    if raw:
+        try:
+            custom = json.loads(raw)
+        except ValueError:
+            notes.append('custom_data tvc is not JSON; using defaults')
+    truth = '/tvc/sim/joint_states' in topics
+    base_topic = '/tvc/sim/joint_states' if truth else '/tvc/nozzle/joint_states'
+    if base_topic not in topics:
+        raise BagError(f'{bag}: neither /tvc/sim/joint_states nor /tvc/nozzle/joint_states '
+                       'recorded; nothing to report')
+    if '/tvc/reference' not in topics:
+        raise BagError(f'{bag}: no /tvc/reference recorded; nothing to compare against')
+    arrays = joint_state_arrays_many(reader, [base_topic] + [
+        t for t in ('/tvc/motor/joint_states', '/tvc/nozzle/joint_states',
+                    '/tvc/motor/torque_command', '/tvc/controller/state', '/tvc/sim/loads')
+        if t != base_topic])
+    g_ns, g_names, g_pos, g_vel, g_eff = arrays[base_topic]
+    order = np.argsort(g_ns, kind='stable')
+    g_ns, g_pos, g_vel, g_eff = g_ns[order], g_pos[order], g_vel[order], g_eff[order]
+    g_ns, first = np.unique(g_ns, return_index=True)
+    g_pos, g_vel, g_eff = g_pos[first], g_vel[first], g_eff[first]
+    suffix = '_nozzle_joint'
+    channels = [c for c in CHANNEL_NAMES if nozzle_joint(c) in set(map(str, g_names))]
+    if not channels:
+        channels = sorted({str(n)[:-len(suffix)] for n in g_names if str(n).endswith(suffix)})
+    if not channels:
+        raise BagError(f'{bag}: {base_topic} names no <channel>_nozzle_joint')
+    constants = custom.get('channels', {})
+    epoch = int(custom.get('epoch_ns', 0) or 0)
+    duration = custom.get('duration_s')
+    refs = _reference_series(reader, g_ns, channels, constants)
+    have_ref = np.all([np.isfinite(refs[c][:, 0]) for c in channels], axis=0)
+    keep = have_ref & (g_ns >= epoch)
+    if duration:
+        keep &= g_ns <= epoch + int(round(float(duration) * 1e9))
+    if not np.any(keep):
+        raise BagError(f'{bag}: no sample of {base_topic} lies where a reference is known')
+    grid = g_ns[keep]
+    t = (grid - epoch) * 1e-9 if epoch else (grid - grid[0]) * 1e-9
+
+    motor = arrays.get('/tvc/motor/joint_states')
+    nozzle = arrays.get('/tvc/nozzle/joint_states')
+    command = arrays.get('/tvc/motor/torque_command')
+    state = arrays.get('/tvc/controller/state')
+    loads = arrays.get('/tvc/sim/loads')
+    runs = {}
+    for c in channels:
+        k = constants.get(c, {})
+        n = len(grid)
+        if truth:
+            cols = _columns(g_names, [motor_joint(c), nozzle_joint(c)])
+            st = np.column_stack([_pick(g_pos[keep], cols)[:, 0], _pick(g_vel[keep], cols)[:, 0],
+                                  _pick(g_pos[keep], cols)[:, 1], _pick(g_vel[keep], cols)[:, 1]])
+        else:
+            st = np.full((n, 4), np.nan)
+        meas = np.full((n, 2), np.nan)
+        if motor is not None:
+            meas[:, 0] = _align(grid, motor[0], _pick(motor[2], _columns(motor[1],
+                                                                          [motor_joint(c)])))[:, 0]
+        if nozzle is not None:
+            meas[:, 1] = _align(grid, nozzle[0], _pick(nozzle[2], _columns(
+                nozzle[1], [nozzle_joint(c)])))[:, 0]
+        if not truth:
+            st[:, 0], st[:, 2] = meas[:, 0], meas[:, 1]
+        cmd = np.full(n, np.nan)
+        if command is not None:
+            cmd = _align(grid, command[0], _pick(command[4], _columns(command[1],
+                                                                       [motor_joint(c)])))[:, 0]
+        internals = {q: np.full(n, np.nan) for q in INTERNAL_NAMES}
+        sets = int(k.get('fuzzy_sets', 5))
+        adaptive = np.zeros((0, 0))
+        if state is not None:
+            wanted = [f'{c}/{q}' for q in INTERNAL_NAMES]
+            vals = _align(grid, state[0], _pick(state[2], _columns(state[1], wanted)))
+            internals = {q: vals[:, i] for i, q in enumerate(INTERNAL_NAMES)}
+            rho = [f'{c}/rho_{i}_{j}' for i in range(sets) for j in range(sets)]
+            cols = _columns(state[1], rho)
+            if any(col is not None for col in cols):
+                adaptive = _align(grid, state[0], _pick(state[2], cols))
+        lv = np.full((n, 5), np.nan)
+        if loads is not None:
+            wanted = [x for x in SIM_LOAD_NAMES if x.startswith(c + '/')]
+            lv = _align(grid, loads[0], _pick(loads[2], _columns(loads[1], wanted)))
+        applied = lv[:, 0] if loads is not None else cmd
+        if loads is not None and np.any(np.isnan(applied)):
+            notes.append(f'{c}: {int(np.sum(np.isnan(applied)))} samples without '
+                         '/tvc/sim/loads')
+        act = ActuatorParams()
+        kt = k.get('torque_constant_nm_per_a', act.torque_constant_nm_per_a)
+        runs[c] = ChannelRun(
+            name=c, t=t, ref=refs[c][keep], state=st, measured=meas, command_nm=cmd,
+            applied_nm=np.nan_to_num(applied, nan=0.0), friction_nm=lv[:, 2],
+            shaft_torque_nm=lv[:, 1], disturbance_nm=np.nan_to_num(lv[:, 3], nan=0.0),
+            at_stop=np.nan_to_num(lv[:, 4], nan=0.0), internals=internals, adaptive=adaptive,
+            torque_constant_nm_per_a=kt,
+            torque_limit_nm=k.get('torque_limit_nm', act.torque_limit_nm),
+            nozzle_limit_rad=k.get('nozzle_limit_rad', act.nozzle_limit_rad),
+            moment_arm_m=k.get('moment_arm_m', act.moment_arm_m),
+            stop_hits=int(np.sum(np.diff(np.abs(np.nan_to_num(lv[:, 4]))) > 0)))
+    header = {k: custom[k] for k in ('source', 'scenario', 'controller', 'clock', 'seed',
+                                     'rate_hz', 'sensors', 'duration_s') if k in custom}
+    if 'source' in header:
+        header['recorded_by'] = header.pop('source')
+    header['ground_truth'] = truth
+    header['samples'] = int(len(grid))
+    header['truncated'] = bool(reader.truncated)
+    return RunData(header=header, channels=runs, warnings=notes)

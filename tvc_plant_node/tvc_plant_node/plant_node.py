@@ -1,0 +1,352 @@
+"""tvc_plant_node: the simulated actuators, nozzle and sensors of both TVC channels.
+
+It publishes what a real drive publishes -- the motor encoder and nozzle transducer angles as
+sensor_msgs/JointState with SensorDataQoS -- and takes motor torque commands; a real driver that
+speaks the same two sensor topics and the command topic replaces it (README, interface table).
+Only the simulation's ground truth goes on the ``/tvc/sim/...`` topics.
+
+Clock modes
+-----------
+``realtime``
+    A wall-clock timer at ``rate_hz`` integrates one sample per tick with the latest command,
+    as a drive applies its latest set-point; a command older than ``command_timeout_s`` is
+    dropped and the torque disabled (the drive's watchdog).
+``lockstep``
+    The plant owns time: it publishes /clock and the sensors of step k, waits for the
+    controller's command stamped with step k, then integrates to k+1 -- with the command of
+    step k-1, the one sample of computation delay ``tvc sim`` models. The run is deterministic
+    and as fast as the loop allows; ``duration_s`` ends it.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+
+from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.task import Future
+from rcl_interfaces.msg import ParameterDescriptor
+from sensor_msgs.msg import JointState
+
+from tvc_core.interface import (motor_joint, nozzle_joint, SIM_LOAD_NAMES, SIM_LOAD_QUANTITIES)
+from tvc_core.params import ChannelConfig, CHANNEL_NAMES
+from tvc_core.scenarios import scenario
+from tvc_core.sensors import sensor_seeds
+from tvc_core.sim import ChannelLoop
+from tvc_core.timing import LoopStats
+from tvc_ros.messages import (clock_message, diagnostic_array, JointValues, MessageError,
+                              NamedValues, parse_joint_positions, status, stamp_ns)
+from tvc_ros.params import install_parameter_hooks, ParameterSet
+from tvc_ros.qos import profile, topic_profile
+from tvc_core.interface import RELIABLE
+from tvc_ros.runner import main_for
+
+__all__ = ['PlantNode', 'main']
+
+LOCKSTEP_DEPTH = 1000     # history of the lockstep topics: the recorder may lag this far
+
+
+def _desc(text: str, read_only: bool = True, **kw) -> ParameterDescriptor:
+    return ParameterDescriptor(description=text, read_only=read_only, **kw)
+
+
+class PlantNode(Node):
+    """Both channels' plant, sensors and drive watchdog."""
+
+    def __init__(self, defaults: dict[str, ChannelConfig] | None = None) -> None:
+        super().__init__('tvc_plant')
+        self.done = Future()
+        base = defaults or scenario('robust').channels
+        self.rate_hz = self.declare_parameter(
+            'rate_hz', 1000.0, _desc('plant step and sensor publishing rate [Hz]')).value
+        self.clock_mode = self.declare_parameter(
+            'clock_mode', 'realtime', _desc("'realtime' (wall clock) or 'lockstep' (the plant "
+                                            'owns /clock)')).value
+        self.seed = self.declare_parameter('seed', 0, _desc('seed of the sensor noise')).value
+        substeps = self.declare_parameter(
+            'substeps', 64, _desc('exact sub-intervals of a sample that changes region')).value
+        self.duration_s = self.declare_parameter(
+            'duration_s', 0.0, _desc('lockstep: simulated time to run, 0 = until stopped [s]'
+                                     )).value
+        self.epoch_ns = self.declare_parameter(
+            'epoch_ns', 0, _desc('realtime: wall time [ns since 1970] at which scenario time '
+                                 '(the disturbance schedule) is 0; 0 = when the node starts'
+                                 )).value
+        self.command_timeout_s = self.declare_parameter(
+            'command_timeout_s', 0.05, _desc('drive watchdog: with no command for this long '
+                                             'the torque is disabled [s]', read_only=False)).value
+        self.min_subscribers = self.declare_parameter(
+            'lockstep_min_subscribers', 2, _desc('lockstep: subscribers the sensor topics need '
+                                                 'before the first step (controller, recorder)'
+                                                 )).value
+        self.retransmit_s = self.declare_parameter(
+            'lockstep_retransmit_s', 0.5, _desc('lockstep: republish a step whose command has '
+                                                'not come for this long [s]')).value
+        self.stats_file = self.declare_parameter(
+            'stats_file', '', _desc('write timing and counts as JSON here on exit')).value
+        if self.clock_mode not in ('realtime', 'lockstep'):
+            raise ValueError(f"clock_mode = {self.clock_mode!r}: allowed 'realtime', 'lockstep'")
+        if not (0.0 < self.rate_hz <= 100000.0):
+            raise ValueError(f'rate_hz = {self.rate_hz!r}: allowed (0, 100000] Hz')
+        self.lockstep = self.clock_mode == 'lockstep'
+        self.params = [ParameterSet(self, ChannelConfig, f'{ch}.', base[ch],
+                                    sections=('actuator', 'disturbance', 'sensors'),
+                                    tunable=('disturbance',)) for ch in CHANNEL_NAMES]
+        install_parameter_hooks(self, self.params, self._apply_parameters)
+        self.T = 1.0 / self.rate_hz
+        seeds = sensor_seeds(self.seed, len(CHANNEL_NAMES))
+        self.loops = [ChannelLoop(ps.value, self.T, sd, substeps,
+                                  delay_samples=1 if self.lockstep else 0)
+                      for ps, sd in zip(self.params, seeds)]
+        self.period_ns = self.loops[0].period_ns
+        self.motor_names = [motor_joint(ch) for ch in CHANNEL_NAMES]
+        self.nozzle_names = [nozzle_joint(ch) for ch in CHANNEL_NAMES]
+        self.ideal = [ps.value.sensors.model == 'ideal' for ps in self.params]
+
+        depth = LOCKSTEP_DEPTH if self.lockstep else None
+        sensor_qos = profile(RELIABLE, depth) if self.lockstep else \
+            topic_profile('/tvc/motor/joint_states')
+        truth_qos = topic_profile('/tvc/sim/joint_states', depth)
+        self.pub_motor = self.create_publisher(JointState, '/tvc/motor/joint_states', sensor_qos)
+        self.pub_nozzle = self.create_publisher(JointState, '/tvc/nozzle/joint_states',
+                                                sensor_qos)
+        self.pub_truth = self.create_publisher(JointState, '/tvc/sim/joint_states', truth_qos)
+        self.pub_loads = self.create_publisher(JointState, '/tvc/sim/loads', truth_qos)
+        from diagnostic_msgs.msg import DiagnosticArray
+        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics',
+                                              topic_profile('/diagnostics'))
+        self.msg_motor = JointValues(self.motor_names)
+        self.msg_nozzle = JointValues(self.nozzle_names)
+        self.msg_truth = JointValues([n for ch in CHANNEL_NAMES
+                                      for n in (motor_joint(ch), nozzle_joint(ch))])
+        self.msg_loads = NamedValues(SIM_LOAD_NAMES)
+        self.create_subscription(JointState, '/tvc/motor/torque_command', self._on_command,
+                                 topic_profile('/tvc/motor/torque_command', depth))
+
+        self.commands = [0.0] * len(CHANNEL_NAMES)
+        self.command_stamp_ns = None
+        self.command_wall = None           # monotonic time the last command arrived
+        self.watchdog_tripped = False
+        self.watchdog_trips = 0
+        self.saturations = [0] * len(CHANNEL_NAMES)
+        self.rejected = 0
+        self.last_problem = ''
+        self.published = 0
+        self.stats = LoopStats(self.T)
+        self.k = 0
+        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
+        if self.lockstep:
+            from rosgraph_msgs.msg import Clock as ClockMsg
+            self.pub_clock = self.create_publisher(ClockMsg, '/clock',
+                                                   profile(RELIABLE, depth))
+            self.started = False
+            self.ready_since = None
+            self.last_wait_log = 0.0
+            self.step_sent_wall = 0.0
+            self.create_timer(0.05, self._lockstep_supervise, clock=self.steady)
+        else:
+            if self.epoch_ns == 0:
+                self.epoch_ns = self.get_clock().now().nanoseconds
+            self.create_timer(self.T, self._realtime_tick, clock=self.steady)
+        self.create_timer(0.5, self._publish_diagnostics, clock=self.steady)
+        self.get_logger().info(
+            f'{self.clock_mode} plant at {self.rate_hz:g} Hz, channels {", ".join(CHANNEL_NAMES)}'
+            f', sensors {", ".join(ps.value.sensors.model for ps in self.params)}')
+
+    # ---- parameters --------------------------------------------------------------------
+    def _apply_parameters(self) -> None:
+        for loop, ps in zip(self.loops, self.params):
+            loop.cfg = ps.value        # disturbance is read from cfg at every step
+
+    # ---- publishing ----------------------------------------------------------------------
+    def _publish_sensors(self, ns: int) -> None:
+        samples = [loop.measure() for loop in self.loops]
+        motor_vel = [s.motor_rate_rad_s for s in samples] if all(self.ideal) else ()
+        nozzle_vel = [s.nozzle_rate_rad_s for s in samples] if all(self.ideal) else ()
+        self.pub_motor.publish(self.msg_motor.fill(
+            ns, [s.motor_angle_rad for s in samples], motor_vel))
+        self.pub_nozzle.publish(self.msg_nozzle.fill(
+            ns, [s.nozzle_angle_rad for s in samples], nozzle_vel))
+        pos, vel = [], []
+        for loop in self.loops:
+            x = loop.plant.x
+            pos += [x[0], x[2]]
+            vel += [x[1], x[3]]
+        effort = []
+        for loop in self.loops:
+            effort += [loop.plant.last_torque_nm, loop.plant.transmitted_torque_nm()]
+        self.pub_truth.publish(self.msg_truth.fill(ns, pos, vel, effort))
+        self.published += 1
+
+    def _advance(self, ns: int, commands: list[float], time_s: float) -> None:
+        """Integrate one sample; publish the loads of the interval [t_k, t_k+1)."""
+        values = []
+        for c, loop in enumerate(self.loops):
+            x = list(loop.plant.x)
+            u = commands[c]
+            if not math.isfinite(u):
+                self.rejected += 1
+                self.last_problem = f'{CHANNEL_NAMES[c]}: non-finite torque command dropped'
+                u = 0.0
+            elif abs(u) > loop.plant.torque_limit_nm:
+                self.saturations[c] += 1
+                self.last_problem = (f'{CHANNEL_NAMES[c]}: command {u:.3f} N m saturated at '
+                                     f'{loop.plant.torque_limit_nm:g} N m')
+            applied = loop.advance(u, time_s)
+            values += [applied, loop.plant.transmitted_torque_nm(x), loop.plant.friction_nm(x),
+                       loop.disturbance_nm, float(loop.plant.at_stop)]
+        assert len(values) == len(SIM_LOAD_QUANTITIES) * len(self.loops)
+        self.pub_loads.publish(self.msg_loads.fill_values(ns, values))
+
+    # ---- commands --------------------------------------------------------------------------
+    def _on_command(self, msg: JointState) -> None:
+        try:
+            names = list(msg.name)
+            if len(msg.effort) != len(names):
+                raise MessageError(f'command: {len(names)} names but {len(msg.effort)} efforts')
+            idx = [names.index(n) for n in self.motor_names]
+        except (MessageError, ValueError) as exc:
+            self.rejected += 1
+            self.last_problem = f'command rejected: {exc}'
+            return
+        stamp = stamp_ns(msg.header.stamp)
+        efforts = [float(msg.effort[i]) for i in idx]
+        if self.lockstep:
+            if self.started and stamp == self.k * self.period_ns:
+                self._lockstep_step(efforts)
+            return
+        self.commands = efforts
+        self.command_stamp_ns = stamp
+        self.command_wall = time.monotonic()
+
+    # ---- realtime ------------------------------------------------------------------------------
+    def _realtime_tick(self) -> None:
+        self.stats.tick(time.perf_counter())
+        t0 = time.perf_counter()
+        ns = self.get_clock().now().nanoseconds
+        self._publish_sensors(ns)
+        fresh = self.command_wall is not None and \
+            time.monotonic() - self.command_wall <= self.command_timeout_s
+        if not fresh and self.command_wall is not None and not self.watchdog_tripped:
+            self.watchdog_tripped = True
+            self.watchdog_trips += 1
+            self.get_logger().error(
+                f'no torque command for {self.command_timeout_s:g} s: drive torque disabled')
+        elif fresh and self.watchdog_tripped:
+            self.watchdog_tripped = False
+            self.get_logger().info('torque commands back: drive enabled')
+        commands = self.commands if fresh else [0.0] * len(self.loops)
+        self._advance(ns, commands, (ns - self.epoch_ns) * 1e-9)
+        self.k += 1
+        self.stats.work(time.perf_counter() - t0)
+
+    # ---- lockstep ------------------------------------------------------------------------------
+    def _lockstep_missing(self) -> list[str]:
+        """Who is not there yet: the first step must not be lost on anyone."""
+        n = self.min_subscribers
+        # sensors and /clock: the controller (or autopilot) and the recorder; truth: recorder
+        wanted = ((self.pub_motor, n), (self.pub_nozzle, n), (self.pub_clock, n),
+                  (self.pub_truth, n - 1), (self.pub_loads, n - 1))
+        missing = [f'{p.topic_name} has {p.get_subscription_count()}/{k} subscribers'
+                   for p, k in wanted if p.get_subscription_count() < k]
+        for topic, pubs, subs in (('/tvc/motor/torque_command', 1, n),
+                                  ('/tvc/controller/state', 1, n - 1),
+                                  ('/tvc/reference', 1, n)):
+            have_p, have_s = self.count_publishers(topic), self.count_subscribers(topic)
+            if have_p < pubs or have_s < subs:
+                missing.append(f'{topic} has {have_p}/{pubs} publishers, {have_s}/{subs} '
+                               'subscribers')
+        return missing
+
+    def _lockstep_supervise(self) -> None:
+        if not self.started:
+            now = time.monotonic()
+            missing = self._lockstep_missing()
+            if missing:
+                self.ready_since = None
+                if now - self.last_wait_log > 2.0:
+                    self.last_wait_log = now
+                    self.get_logger().info('lockstep: waiting: ' + '; '.join(missing))
+            elif self.ready_since is None:
+                self.ready_since = now
+            elif now - self.ready_since >= 0.5:       # let the endpoints finish matching
+                self.started = True
+                self.get_logger().info('lockstep: all participants present, starting')
+                self._lockstep_publish()
+            return
+        if time.monotonic() - self.step_sent_wall > self.retransmit_s:
+            self.get_logger().warning(f'lockstep: no command for step {self.k} after '
+                                      f'{self.retransmit_s:g} s, republishing it')
+            self._lockstep_publish()
+
+    def _lockstep_publish(self) -> None:
+        ns = self.k * self.period_ns
+        self.pub_clock.publish(clock_message(ns))
+        self._publish_sensors(ns)
+        self.step_sent_wall = time.monotonic()
+
+    def _lockstep_step(self, efforts: list[float]) -> None:
+        self.stats.tick(time.perf_counter())
+        ns = self.k * self.period_ns
+        self._advance(ns, efforts, None)
+        self.k += 1
+        if self.duration_s and self.k * self.period_ns > int(round(self.duration_s * 1e9)):
+            for pub in (self.pub_motor, self.pub_nozzle, self.pub_truth, self.pub_loads,
+                        self.pub_clock):
+                pub.wait_for_all_acked(Duration(seconds=4.0))   # heartbeats are 3 s apart
+            self.get_logger().info(f'lockstep: {self.duration_s:g} s simulated in '
+                                   f'{self.k} steps, done')
+            self._publish_diagnostics()
+            if not self.done.done():
+                self.done.set_result(0)
+            return
+        self._lockstep_publish()
+
+    # ---- health ----------------------------------------------------------------------------------
+    def _publish_diagnostics(self) -> None:
+        statuses = []
+        for c, (ch, loop) in enumerate(zip(CHANNEL_NAMES, self.loops)):
+            level, text = 'OK', 'running'
+            if loop.plant.at_stop:
+                level, text = 'ERROR', 'nozzle on its hard stop'
+            elif self.watchdog_tripped:
+                level, text = 'ERROR', 'drive watchdog: no torque command, torque disabled'
+            elif self.saturations[c]:
+                level, text = 'WARN', f'{self.saturations[c]} torque commands saturated'
+            statuses.append(status(f'tvc_plant: {ch}', level, text, values={
+                'nozzle_angle_deg': f'{math.degrees(loop.plant.x[2]):.4f}',
+                'applied_torque_nm': f'{loop.plant.last_torque_nm:.4f}',
+                'stop_hits': loop.plant.stop_hits, 'saturated_commands': self.saturations[c],
+                'steps': self.k}))
+        statuses.append(status('tvc_plant: drive', 'ERROR' if self.watchdog_tripped else
+                               ('WARN' if self.rejected else 'OK'),
+                               self.last_problem or 'ok', values={
+                                   'watchdog_trips': self.watchdog_trips,
+                                   'rejected_commands': self.rejected,
+                                   'clock_mode': self.clock_mode,
+                                   'deadline_misses': self.stats.misses}))
+        ns = self.k * self.period_ns if self.lockstep else self.get_clock().now().nanoseconds
+        self.pub_diag.publish(diagnostic_array(ns, statuses))
+
+    def close(self) -> None:
+        if self.stats_file:
+            report = {'node': 'tvc_plant', 'clock_mode': self.clock_mode, 'steps': self.k,
+                      'sensor_messages_published': self.published,
+                      'watchdog_trips': self.watchdog_trips, 'rejected_commands': self.rejected,
+                      'saturated_commands': self.saturations,
+                      'stop_hits': [lp.plant.stop_hits for lp in self.loops],
+                      'cpu_s': time.process_time(), 'timing': self.stats.report()}
+            with open(self.stats_file, 'w', encoding='utf-8') as f:
+                json.dump(report, f, indent=2)
+
+
+def main(args=None) -> None:
+    main_for(PlantNode, 'tvc_plant')
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,145 @@
+"""ROS 2 parameters generated from tvc_core's parameter dataclasses.
+
+Every field of a tvc_core parameter dataclass becomes a ROS parameter ``<prefix><section>.<field>``
+with a descriptor that carries the unit and description and, for numbers, the range, so rclpy
+itself refuses a value of the wrong type or out of range, at start-up (from the YAML file) and
+on every later set. The on-set hook then runs tvc_core's own validation (open bounds, choices,
+rules spanning several parameters), so a node and ``tvc sim`` accept exactly the same values,
+with the same messages.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Callable
+
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                ParameterType, SetParametersResult)
+from rclpy.node import Node
+
+from tvc_core.params import _range_text, check_value, describe, from_mapping, ParameterError
+
+__all__ = ['ParameterSet', 'descriptor']
+
+_TYPES = {'float': ParameterType.PARAMETER_DOUBLE, 'int': ParameterType.PARAMETER_INTEGER,
+          'str': ParameterType.PARAMETER_STRING, 'bool': ParameterType.PARAMETER_BOOL}
+
+
+def descriptor(name: str, f: dataclasses.Field, read_only: bool) -> ParameterDescriptor:
+    """The ParameterDescriptor of dataclass field ``f`` (description with units and range)."""
+    meta = f.metadata
+    unit = meta.get('unit') or ''
+    d = ParameterDescriptor(
+        name=name, type=_TYPES[f.type],
+        description=f"{meta['description']}" + (f' [{unit}]' if unit and unit != '1' else ''),
+        additional_constraints='allowed ' + _range_text(meta),
+        read_only=read_only or bool(meta.get('read_only')))
+    low, high = meta.get('low'), meta.get('high')
+    if meta.get('choices') is None and low is not None and high is not None:
+        if f.type == 'float':
+            d.floating_point_range = [FloatingPointRange(from_value=float(low),
+                                                         to_value=float(high), step=0.0)]
+        elif f.type == 'int':
+            d.integer_range = [IntegerRange(from_value=int(low), to_value=int(high), step=1)]
+    return d
+
+
+class ParameterSet:
+    """A tvc_core parameter dataclass exposed as ROS parameters of ``node``.
+
+    Parameters
+    ----------
+    node : Node
+        The node that declares the parameters.
+    cls : type
+        The dataclass (e.g. ``ChannelConfig``).
+    prefix : str
+        Prefix of every parameter name, e.g. ``'pitch.'``.
+    base : object
+        Defaults (an instance of ``cls``), e.g. a scenario's configuration.
+    sections : tuple of str, optional
+        Only these top-level fields of ``cls`` become parameters; the others keep ``base``.
+    tunable : tuple of str, optional
+        Dotted name prefixes that may change while the node runs; all others are read-only.
+    """
+
+    def __init__(self, node: Node, cls: type, prefix: str, base: Any,
+                 sections: tuple[str, ...] | None = None, tunable: tuple[str, ...] = ()) -> None:
+        self.node, self.cls, self.prefix, self.base = node, cls, prefix, base
+        self.fields = {}
+        for name, f in describe(cls):
+            if sections is not None and name.split('.')[0] not in sections:
+                continue
+            full = prefix + name
+            self.fields[full] = (name, f)
+            value = _get(base, name)
+            ro = not any(name.startswith(t) for t in tunable)
+            node.declare_parameter(full, value, descriptor(full, f, ro))
+        self.value = self._build({})
+
+    def _build(self, changes: dict[str, Any]) -> Any:
+        nested: dict[str, Any] = {}
+        for full, (name, f) in self.fields.items():
+            value = changes[full] if full in changes else \
+                self.node.get_parameter(full).value
+            node = nested
+            parts = name.split('.')
+            for p in parts[:-1]:
+                node = node.setdefault(p, {})
+            node[parts[-1]] = value
+        return from_mapping(self.cls, nested, self.prefix, self.base)
+
+    def validate(self, params) -> tuple[Any | None, str]:
+        """(new value, '') if the parameters are acceptable, else (None, reason)."""
+        changes = {}
+        for p in params:
+            if p.name not in self.fields:
+                continue
+            name, f = self.fields[p.name]
+            try:
+                changes[p.name] = check_value(p.name, p.value, f)
+            except ParameterError as exc:
+                return None, str(exc)
+        if not changes:
+            return self.value, ''
+        try:
+            return self._build(changes), ''
+        except ParameterError as exc:
+            return None, str(exc)
+
+    def owns(self, params) -> bool:
+        return any(p.name in self.fields for p in params)
+
+
+def install_parameter_hooks(node: Node, sets: list[ParameterSet],
+                            apply: Callable[[], None]) -> None:
+    """Validate every set against all ``sets``; on success update them and call ``apply``."""
+    pending: dict[int, Any] = {}
+
+    def on_set(params) -> SetParametersResult:
+        for i, ps in enumerate(sets):
+            if not ps.owns(params):
+                continue
+            value, reason = ps.validate(params)
+            if value is None:
+                node.get_logger().warning(f'parameter change refused: {reason}')
+                return SetParametersResult(successful=False, reason=reason)
+            pending[i] = value
+        return SetParametersResult(successful=True)
+
+    def post_set(params) -> None:
+        if not pending:
+            return
+        for i, value in pending.items():
+            sets[i].value = value
+        pending.clear()
+        apply()
+
+    node.add_on_set_parameters_callback(on_set)
+    node.add_post_set_parameters_callback(post_set)
+
+
+def _get(obj: Any, dotted: str) -> Any:
+    for part in dotted.split('.'):
+        obj = getattr(obj, part)
+    return obj
