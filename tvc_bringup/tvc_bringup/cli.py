@@ -27,4 +27,4 @@ def _run_record(args) -> int:
         ros_args += ['-p', f'topics:={list(args.topics)!r}'.replace("'", '"')]
     if args.use_sim_time:
         ros_args += ['-p', 'use_sim_time:=true']
-    return run(RecorderNode, 'tvc_recorder', args=['tvc'] + ros_args, executor='single')
+    return run(RecorderNode, 'tvc_recorder', args=['tvc'] + ros_args)

@@ -26,7 +26,7 @@ import time
 import yaml
 
 from tvc_core.params import ChannelConfig, CHANNEL_NAMES, to_mapping
-from tvc_core.runbag import channel_constants
+from tvc_core.runbag import channel_constants, CUSTOM_KEY
 from tvc_core.scenarios import SCENARIOS, scenario
 
 __all__ = ['Bringup', 'NODES', 'node_parameters', 'verb_hil']
@@ -77,7 +77,7 @@ class Bringup:
     def path(self, *parts: str) -> str:
         return os.path.join(self.run_dir, *parts)
 
-    def start(self, node: str, params: dict) -> subprocess.Popen:
+    def start(self, node: str, params: dict, env: dict | None = None) -> subprocess.Popen:
         module = NODES[node][0]
         pfile = self.path('params', f'{node}.yaml')
         with open(pfile, 'w', encoding='utf-8') as f:
@@ -85,7 +85,8 @@ class Bringup:
         log = open(self.path('logs', f'{node}.log'), 'w', encoding='utf-8')
         self.logs[node] = log
         proc = subprocess.Popen([sys.executable, '-m', module, '--ros-args', '--params-file',
-                                 pfile], stdout=log, stderr=subprocess.STDOUT, env=self.env,
+                                 pfile], stdout=log, stderr=subprocess.STDOUT,
+                                env={**self.env, **(env or {})},
                                 start_new_session=True, preexec_fn=_parent_death_signal)
         self.procs[node] = proc
         return proc
@@ -158,6 +159,9 @@ def verb_hil(subparsers) -> None:
     p.add_argument('--out', metavar='DIR', help='run directory (default bags/<run>)')
     p.add_argument('--startup', type=float, default=3.0, metavar='S',
                    help='realtime: seconds for the processes to start before scenario time 0')
+    p.add_argument('--rt-priority', type=int, default=50, metavar='P',
+                   help='realtime: SCHED_FIFO priority of the plant and controller (0 = the '
+                   'normal time-sharing scheduler); default 50')
     p.add_argument('--json', action='store_true', help='print exactly one JSON object')
     p.set_defaults(func=run_hil)
 
@@ -193,16 +197,18 @@ def run_hil(args) -> int:
     notes = []
     try:
         rec = b.start('tvc_recorder', {'tvc_recorder': {'ros__parameters': {
-            'output': run_dir, 'custom_data': json.dumps(custom),
+            'output': run_dir, 'custom_data': json.dumps({CUSTOM_KEY: json.dumps(custom)}),
             'stats_file': stats['tvc_recorder'], **sim_time}}})
         mcap = os.path.join(run_dir, f'{os.path.basename(run_dir)}_0.mcap')
         if not wait_for_file(mcap, 30.0, [rec]):
             raise UserError(f'the recorder did not start: {b.log_tail("tvc_recorder")}')
         common = {'clock_mode': args.clock, 'rate_hz': args.rate}
+        rt = {} if lockstep or args.rt_priority <= 0 else \
+            {'TVC_RT_PRIORITY': str(args.rt_priority)}
         b.start('tvc_controller', node_parameters('tvc_controller', channels, {
             **common, 'controller': args.controller, 'auto_arm': True,
             'lockstep_reference_period_s': 1.0 / args.autopilot_rate,
-            'stats_file': stats['tvc_controller'], **sim_time}))
+            'stats_file': stats['tvc_controller'], **sim_time}), rt)
         b.start('tvc_autopilot', node_parameters('tvc_autopilot', channels, {
             'clock_mode': args.clock, 'rate_hz': args.autopilot_rate, 'epoch_ns': epoch_ns,
             **sim_time}))
@@ -210,7 +216,7 @@ def run_hil(args) -> int:
                        'epoch_ns': epoch_ns}
         if lockstep:
             plant_extra.update(duration_s=duration, lockstep_min_subscribers=2)
-        plant = b.start('tvc_plant', node_parameters('tvc_plant', channels, plant_extra))
+        plant = b.start('tvc_plant', node_parameters('tvc_plant', channels, plant_extra), rt)
         if lockstep:
             limit = time.monotonic() + max(120.0, 30.0 * duration)
             while plant.poll() is None and stopping['signal'] is None:

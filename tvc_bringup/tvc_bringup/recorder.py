@@ -27,6 +27,7 @@ from rcl_interfaces.msg import ParameterDescriptor
 
 from tvc_core.bag import BagError, BagWriter
 from tvc_core.interface import QosSpec
+from tvc_ros.polling import Poller
 from tvc_ros.runner import main_for
 
 __all__ = ['RecorderNode', 'main']
@@ -69,6 +70,8 @@ class RecorderNode(Node):
             'depth', 1000, _desc('history depth of the subscriptions')).value
         self.discovery_s = self.declare_parameter(
             'discovery_period_s', 0.2, _desc('how often to look for new topics [s]')).value
+        self.poll_s = self.declare_parameter(
+            'poll_period_s', 0.005, _desc('how often queued messages are taken [s]')).value
         self.flush_s = self.declare_parameter(
             'flush_period_s', 0.5, _desc('finish the open chunk at least this often [s]')).value
         custom = self.declare_parameter(
@@ -88,6 +91,7 @@ class RecorderNode(Node):
         except BagError as exc:
             raise ValueError(f'output = {self.output!r}: {exc}') from None
         self.exclude_re = re.compile(self.exclude) if self.exclude else None
+        self.poller = Poller(self)
         self.subs = {}
         self.counts = {}
         self.drops = {}
@@ -97,7 +101,7 @@ class RecorderNode(Node):
         self.last_flush = time.monotonic()
         self.create_timer(self.discovery_s, self._discover, clock=self.steady)
         self.create_timer(self.flush_s, self._flush, clock=self.steady)
-        self.create_timer(0.01, self._take_all, clock=self.steady)
+        self.create_timer(self.poll_s, self._take_all, clock=self.steady)
         self._discover()
         self.get_logger().info(f'recording {"all topics" if not self.topics else self.topics} '
                                f'into {self.output}')
@@ -137,28 +141,17 @@ class RecorderNode(Node):
             self.drops[name] = 0
             if len(infos) == 1:
                 self.single_publisher.add(name)
-            self.subs[name] = self.create_subscription(
-                cls, name, lambda data, info, topic=name: self._on_message(topic, data, info),
-                qos, raw=True)
+            self.subs[name] = self.poller.subscribe(cls, name, qos, raw=True)
             self.get_logger().info(f'recording {name} ({types[0]}, '
                                    f'{"reliable" if reliable else "best effort"})')
 
-    def _on_message(self, topic: str, data: bytes, info: dict) -> None:
-        self._record(topic, data, info)
-        self._take_all()
-
     def _take_all(self) -> None:
-        """Take every queued message of every topic now: one executor wake-up records a
-        burst (rclpy's executor costs tens of microseconds per message it dispatches)."""
+        """Take every queued message of every topic (the subscriptions are polled: one timer
+        wake-up records a burst; rclpy's executor costs tens of microseconds per message)."""
         for topic, sub in self.subs.items():
-            if sub is None:
-                continue
-            with sub.handle:
-                while True:
-                    taken = sub.handle.take_message(sub.msg_type, True)
-                    if taken is None:
-                        break
-                    self._record(topic, *taken)
+            if sub is not None:
+                for data, info in sub.take():
+                    self._record(topic, data, info)
 
     def _record(self, topic: str, data: bytes, info: dict) -> None:
         now = self.get_clock().now().nanoseconds
@@ -182,7 +175,8 @@ class RecorderNode(Node):
         end = time.monotonic() + limit_s
         last_total, last_change = -1, time.monotonic()
         while time.monotonic() < end:
-            executor.spin_once(timeout_sec=0.05)
+            time.sleep(0.02)
+            self._take_all()
             total = sum(self.counts.values())
             if total != last_total:
                 last_total, last_change = total, time.monotonic()
@@ -191,6 +185,7 @@ class RecorderNode(Node):
 
     def close(self) -> None:
         self.writer.close()
+        self.poller.destroy()
         total = sum(self.counts.values())
         self.get_logger().info(f'bag closed: {total} messages, '
                                f'{sum(self.drops.values())} dropped, in {self.output}')
@@ -201,7 +196,7 @@ class RecorderNode(Node):
 
 
 def main(args=None) -> None:
-    main_for(RecorderNode, 'tvc_recorder', executor='single')
+    main_for(RecorderNode, 'tvc_recorder')
 
 
 if __name__ == '__main__':

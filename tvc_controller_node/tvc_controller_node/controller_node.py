@@ -46,6 +46,7 @@ from tvc_core.timing import LoopStats
 from tvc_ros.messages import (diagnostic_array, JointValues, MessageError, NamedValues,
                               parse_joint_positions, parse_reference, status)
 from tvc_ros.params import install_parameter_hooks, ParameterSet
+from tvc_ros.polling import Poller
 from tvc_ros.qos import profile, topic_profile
 from tvc_ros.runner import main_for
 
@@ -112,10 +113,17 @@ class ControllerNode(Node):
         depth = LOCKSTEP_DEPTH if self.lockstep else None
         sensor_qos = profile(RELIABLE, depth) if self.lockstep else \
             topic_profile('/tvc/motor/joint_states')
-        self.create_subscription(JointState, '/tvc/motor/joint_states', self._on_motor,
-                                 sensor_qos)
-        self.create_subscription(JointState, '/tvc/nozzle/joint_states', self._on_nozzle,
-                                 sensor_qos)
+        if self.lockstep:           # every sample is answered as it comes
+            self.create_subscription(JointState, '/tvc/motor/joint_states', self._on_motor,
+                                     sensor_qos)
+            self.create_subscription(JointState, '/tvc/nozzle/joint_states', self._on_nozzle,
+                                     sensor_qos)
+        else:                       # the timer takes the newest samples itself
+            self.poller = Poller(self)
+            self.poll_motor = self.poller.subscribe(JointState, '/tvc/motor/joint_states',
+                                                    sensor_qos)
+            self.poll_nozzle = self.poller.subscribe(JointState, '/tvc/nozzle/joint_states',
+                                                     sensor_qos)
         self.create_subscription(JointTrajectory, '/tvc/reference', self._on_reference,
                                  topic_profile('/tvc/reference', depth))
         self.pub_cmd = self.create_publisher(JointState, '/tvc/motor/torque_command',
@@ -136,6 +144,10 @@ class ControllerNode(Node):
         self.rejected = {'motor': 0, 'nozzle': 0, 'reference': 0}
         self.stats = LoopStats(self.T)
         self.steps = 0
+        self.held = 0                 # realtime ticks without a new sample
+        self.last_stamp = None
+        self.last_cmd = None
+        self.states = [cc.state for cc in self.channels]
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         if not self.lockstep:
             self.create_timer(self.T, self._tick, clock=self.steady)
@@ -218,6 +230,14 @@ class ControllerNode(Node):
             values.extend(out.internals)
             rho = cc.adaptive_parameters if cc.state == ARMED else []
             values.extend(rho if len(rho) == self.rho_count else [math.nan] * self.rho_count)
+        for c, cc in enumerate(self.channels):
+            if cc.state != self.states[c]:
+                text = f'{CHANNEL_NAMES[c]}: {self.states[c]} -> {cc.state}: {cc.reason}'
+                if cc.state == FAULT:
+                    self.get_logger().error(text)
+                else:
+                    self.get_logger().info(text)
+                self.states[c] = cc.state
         cmd = self.msg_cmd.fill(stamp, effort=torques)
         self.pub_cmd.publish(cmd)
         self.pub_state.publish(self.msg_state.fill_values(stamp, values))
@@ -227,6 +247,10 @@ class ControllerNode(Node):
 
     def _tick(self) -> None:
         self.stats.tick(time.perf_counter())
+        for msg, _ in self.poll_motor.take():
+            self._sensor(msg, 'motor', self.motor_names, self.motor)
+        for msg, _ in self.poll_nozzle.take():
+            self._sensor(msg, 'nozzle', self.nozzle_names, self.nozzle)
         now_ns = self.get_clock().now().nanoseconds
         stamp = next(iter(self.motor), None)
         nstamp = next(iter(self.nozzle), None)
@@ -241,9 +265,17 @@ class ControllerNode(Node):
             torques = [0.0] * len(self.channels)
             self.pub_cmd.publish(self.msg_cmd.fill(now_ns, effort=torques))
             return
+        if stamp == self.last_stamp:
+            # no new sample this period: hold the last command rather than run the law twice
+            # on one measurement (the staleness check above bounds how long)
+            self.held += 1
+            if self.last_cmd is not None:
+                self.pub_cmd.publish(self.last_cmd)
+            return
         if nstamp != stamp:     # both topics of one plant step carry the same stamp
             self.nozzle = {stamp: self.nozzle[nstamp]}
-        self._control(stamp)
+        self.last_stamp = stamp
+        self.last_cmd = self._control(stamp)
         self.stats.latency(max(0.0, (self.get_clock().now().nanoseconds - stamp) * 1e-9))
 
     def _lockstep_try(self, stamp: int) -> None:
@@ -274,13 +306,14 @@ class ControllerNode(Node):
                 level, text = 'WARN', cc.reference_problem
             statuses.append(status(f'tvc_controller: {ch}', level, text, values={
                 'state': cc.state, 'faults': cc.faults, 'controller': self.kind,
+                'last_fault': cc.last_fault or 'none',
                 'reference_problem': cc.reference_problem or 'none'}))
         worst = 'WARN' if any(self.rejected.values()) else 'OK'
         statuses.append(status('tvc_controller: inputs', worst,
                                '; '.join(f'{k}: {v}' for k, v in self.problems.items())
                                or 'all inputs valid', values={
                                    **{f'rejected_{k}': v for k, v in self.rejected.items()},
-                                   'steps': self.steps,
+                                   'steps': self.steps, 'held_periods': self.held,
                                    'deadline_misses': self.stats.misses,
                                    'mean_rate_hz': f'{self.stats.rate_hz or 0.0:.2f}'}))
         self.pub_diag.publish(diagnostic_array(self.get_clock().now().nanoseconds, statuses))
@@ -291,6 +324,9 @@ class ControllerNode(Node):
                       'clock_mode': self.clock_mode, 'steps': self.steps,
                       'states': {ch: cc.state for ch, cc in zip(CHANNEL_NAMES, self.channels)},
                       'faults': {ch: cc.faults for ch, cc in zip(CHANNEL_NAMES, self.channels)},
+                      'last_fault': {ch: cc.last_fault for ch, cc in zip(CHANNEL_NAMES,
+                                                                        self.channels)},
+                      'held_periods': self.held,
                       'rejected': self.rejected, 'cpu_s': time.process_time(),
                       'timing': self.stats.report()}
             with open(self.stats_file, 'w', encoding='utf-8') as f:

@@ -114,6 +114,7 @@ class ChannelController:
         self.hold: ReferenceSample | None = None
         self.faults = 0
         self.fault_time_s: float | None = None
+        self.last_fault = ''
         self.reference_problem = ''
         self.last_reference = (0.0, 0.0, 0.0)     # the reference of the last step
 
@@ -159,6 +160,7 @@ class ChannelController:
         if self.state != FAULT:
             self.faults += 1
             self.fault_time_s = t
+            self.last_fault = f'{reason} (t = {t:.3f} s)'
         self.state = FAULT
         self.reason = reason
         self.healthy = 0

@@ -41,6 +41,7 @@ from tvc_core.timing import LoopStats
 from tvc_ros.messages import (clock_message, diagnostic_array, JointValues, MessageError,
                               NamedValues, parse_joint_positions, status, stamp_ns)
 from tvc_ros.params import install_parameter_hooks, ParameterSet
+from tvc_ros.polling import Poller
 from tvc_ros.qos import profile, topic_profile
 from tvc_core.interface import RELIABLE
 from tvc_ros.runner import main_for
@@ -124,8 +125,14 @@ class PlantNode(Node):
         self.msg_truth = JointValues([n for ch in CHANNEL_NAMES
                                       for n in (motor_joint(ch), nozzle_joint(ch))])
         self.msg_loads = NamedValues(SIM_LOAD_NAMES)
-        self.create_subscription(JointState, '/tvc/motor/torque_command', self._on_command,
-                                 topic_profile('/tvc/motor/torque_command', depth))
+        cmd_qos = topic_profile('/tvc/motor/torque_command', depth)
+        if self.lockstep:           # each command releases one step
+            self.create_subscription(JointState, '/tvc/motor/torque_command', self._on_command,
+                                     cmd_qos)
+        else:                       # the drive reads its newest set-point at every tick
+            self.poller = Poller(self)
+            self.poll_cmd = self.poller.subscribe(JointState, '/tvc/motor/torque_command',
+                                                  cmd_qos)
 
         self.commands = [0.0] * len(CHANNEL_NAMES)
         self.command_stamp_ns = None
@@ -138,6 +145,8 @@ class PlantNode(Node):
         self.published = 0
         self.stats = LoopStats(self.T)
         self.k = 0
+        self.start_ns = None          # realtime: wall time of sample 0
+        self.caught_up = 0            # realtime: samples integrated late, to keep up
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         if self.lockstep:
             from rosgraph_msgs.msg import Clock as ClockMsg
@@ -225,9 +234,26 @@ class PlantNode(Node):
 
     # ---- realtime ------------------------------------------------------------------------------
     def _realtime_tick(self) -> None:
+        """Advance to the wall clock: one sample per period, catching up after a late tick.
+
+        Samples are stamped with their scheduled time, so a late tick delays the publication
+        (the controller sees it as latency) but never stretches the simulated physics.
+        """
         self.stats.tick(time.perf_counter())
         t0 = time.perf_counter()
-        ns = self.get_clock().now().nanoseconds
+        now = self.get_clock().now().nanoseconds
+        if self.start_ns is None:
+            self.start_ns = now
+        due = (now - self.start_ns) // self.period_ns + 1 - self.k   # samples owed
+        if due > 1:
+            self.caught_up += due - 1
+        for _ in range(max(1, due)):
+            self._realtime_step(self.start_ns + self.k * self.period_ns)
+        self.stats.work(time.perf_counter() - t0)
+
+    def _realtime_step(self, ns: int) -> None:
+        for msg, _ in self.poll_cmd.take():
+            self._on_command(msg)
         self._publish_sensors(ns)
         fresh = self.command_wall is not None and \
             time.monotonic() - self.command_wall <= self.command_timeout_s
@@ -242,7 +268,6 @@ class PlantNode(Node):
         commands = self.commands if fresh else [0.0] * len(self.loops)
         self._advance(ns, commands, (ns - self.epoch_ns) * 1e-9)
         self.k += 1
-        self.stats.work(time.perf_counter() - t0)
 
     # ---- lockstep ------------------------------------------------------------------------------
     def _lockstep_missing(self) -> list[str]:
@@ -328,7 +353,8 @@ class PlantNode(Node):
                                    'watchdog_trips': self.watchdog_trips,
                                    'rejected_commands': self.rejected,
                                    'clock_mode': self.clock_mode,
-                                   'deadline_misses': self.stats.misses}))
+                                   'deadline_misses': self.stats.misses,
+                                   'samples_caught_up': self.caught_up}))
         ns = self.k * self.period_ns if self.lockstep else self.get_clock().now().nanoseconds
         self.pub_diag.publish(diagnostic_array(ns, statuses))
 
@@ -336,6 +362,7 @@ class PlantNode(Node):
         if self.stats_file:
             report = {'node': 'tvc_plant', 'clock_mode': self.clock_mode, 'steps': self.k,
                       'sensor_messages_published': self.published,
+                      'samples_caught_up': self.caught_up,
                       'watchdog_trips': self.watchdog_trips, 'rejected_commands': self.rejected,
                       'saturated_commands': self.saturations,
                       'stop_hits': [lp.plant.stop_hits for lp in self.loops],

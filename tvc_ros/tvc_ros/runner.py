@@ -10,13 +10,15 @@ As ``demos/demo_nodes_py`` does: ``rclpy.init()``, spin, catch ``KeyboardInterru
 * The executor is rclpy's EventsExecutor (three times less CPU than the SingleThreadedExecutor
   for a 1 kHz loop, measured: 10 % against 31 % of a core). Its ``spin()`` in rclpy 7.1.6
   neither returns on SIGINT/SIGTERM nor on an exception in a callback, so it is spun in
-  0.1 s slices with ``spin_until_future_complete``, which does both. ``TVC_EXECUTOR=single``
-  selects the SingleThreadedExecutor instead.
+  0.1 s slices with ``spin_until_future_complete``, which does both, and the signals are
+  handled here rather than by rclpy. ``TVC_EXECUTOR=single`` selects the
+  SingleThreadedExecutor instead.
 """
 
 from __future__ import annotations
 
 import os
+import signal
 import sys
 from typing import Callable
 
@@ -36,6 +38,23 @@ def ros_environment() -> None:
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 
 
+def realtime_priority(name: str) -> str:
+    """Run under SCHED_FIFO at ``TVC_RT_PRIORITY`` (1-99) when set and permitted.
+
+    Called before rclpy starts its threads, so the DDS threads inherit the policy. A fixed-rate
+    loop on a busy 2-core machine otherwise waits for the time-sharing scheduler after every
+    wake-up (milliseconds of jitter); HIL rigs run their loops this way (on PREEMPT_RT).
+    """
+    prio = os.environ.get('TVC_RT_PRIORITY')
+    if not prio:
+        return 'time-sharing scheduler'
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(prio)))
+        return f'SCHED_FIFO priority {int(prio)}'
+    except (AttributeError, OSError, ValueError) as exc:
+        return f'time-sharing scheduler (SCHED_FIFO {prio} refused: {exc})'
+
+
 def _executor(kind: str | None = None):
     if (kind or os.environ.get('TVC_EXECUTOR', 'events')) == 'single':
         return SingleThreadedExecutor()
@@ -47,33 +66,38 @@ def run(make_node: Callable[[], Node], name: str, args: list[str] | None = None,
         executor: str | None = None) -> int:
     """Create the node with ``make_node``, spin it until shutdown, clean up; exit status.
 
-    ``executor='single'`` forces the SingleThreadedExecutor (the recorder needs it: the
-    EventsExecutor of rclpy 7.1.6 cannot call subscriptions that take the MessageInfo).
-    A node with a ``drain(executor)`` method (the recorder) handles SIGINT and SIGTERM itself:
-    they end the spin while the context is still valid, so it can take what is still queued.
+    SIGINT and SIGTERM end the spin through the node's ``done`` future while the context is
+    still valid, so ``drain()`` (the recorder takes what is still queued) and ``close()``
+    (statistics, the bag) can still use it. ``executor='single'`` picks the
+    SingleThreadedExecutor.
     """
     ros_environment()
-    drains = executor == 'single'
-    if drains:
-        from rclpy.signals import SignalHandlerOptions
-        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    else:
-        rclpy.init(args=args)
+    scheduling = realtime_priority(name)
+    from rclpy.signals import SignalHandlerOptions
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    rclpy.logging.get_logger(name).info(f'scheduling: {scheduling}')
     node = None
     status = 0
+    stopped = {'signal': None}
     try:
-        node = make_node()
+        try:
+            node = make_node()
+        except (ParameterError, InvalidParameterValueException, InvalidParameterTypeException,
+                ParameterException, ValueError) as exc:
+            rclpy.logging.get_logger(name).fatal(f'refusing to start: {exc}')
+            return 2
         executor = _executor(executor)
         executor.add_node(node)
         done: Future = getattr(node, 'done', None) or Future()
-        if drains and hasattr(node, 'drain'):
-            import signal
 
-            def stop(signum, frame):
-                if not done.done():
-                    done.set_result(0)
-            signal.signal(signal.SIGINT, stop)
-            signal.signal(signal.SIGTERM, stop)
+        def stop(signum, frame):
+            stopped['signal'] = signum
+            if not done.done():
+                done.set_result(0)
+        signal.signal(signal.SIGINT, stop)
+        signal.signal(signal.SIGTERM, stop)
+        # spun in slices: the EventsExecutor returns to Python (and so to the signal handler)
+        # only between calls
         while rclpy.ok() and not done.done():
             executor.spin_until_future_complete(done, timeout_sec=0.1)
         status = int(done.result() or 0) if done.done() else 0
@@ -81,10 +105,6 @@ def run(make_node: Callable[[], Node], name: str, args: list[str] | None = None,
             node.drain(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except (ParameterError, InvalidParameterValueException, InvalidParameterTypeException,
-            ParameterException) as exc:
-        rclpy.logging.get_logger(name).fatal(f'refusing to start: {exc}')
-        status = 2
     finally:
         if node is not None:
             close = getattr(node, 'close', None)
