@@ -28,6 +28,7 @@ setup(
             'hil = tvc_bringup.cli:verb_hil',
             'replay = tvc_bringup.cli:verb_replay',
             'record = tvc_bringup.cli:verb_record',
+            'params = tvc_bringup.cli:verb_params',
         ],
     },
 )
