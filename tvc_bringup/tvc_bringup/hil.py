@@ -67,7 +67,9 @@ class Bringup:
     def __init__(self, run_dir: str, env: dict | None = None) -> None:
         self.run_dir = run_dir
         self.env = dict(os.environ if env is None else env)
+        from tvc_ros.runner import FASTDDS_PROFILE
         self.env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+        self.env.setdefault('FASTRTPS_DEFAULT_PROFILES_FILE', FASTDDS_PROFILE)
         self.env['PYTHONUNBUFFERED'] = '1'
         self.procs: dict[str, subprocess.Popen] = {}
         self.logs = {}

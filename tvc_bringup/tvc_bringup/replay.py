@@ -42,10 +42,14 @@ def _qos(profile_yaml: str):
         first = {}
     rel = str(first.get('reliability', 'reliable'))
     dur = str(first.get('durability', 'volatile'))
+    reliable = rel not in ('best_effort', '2')
+    # a reliable topic keeps everything until acknowledged: a sample the transport drops is
+    # repaired from the history (a keep-last history shorter than the heartbeat period would
+    # already have let it go)
     return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST, depth=max(10, int(first.get('depth', 10) or 10)),
-        reliability=ReliabilityPolicy.BEST_EFFORT if rel in ('best_effort', '2')
-        else ReliabilityPolicy.RELIABLE,
+        history=HistoryPolicy.KEEP_ALL if reliable else HistoryPolicy.KEEP_LAST,
+        depth=max(10, int(first.get('depth', 10) or 10)),
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
         durability=DurabilityPolicy.TRANSIENT_LOCAL if dur in ('transient_local', '1')
         else DurabilityPolicy.VOLATILE)
 

@@ -139,6 +139,7 @@ class ControllerNode(Node):
         self.motor = {}        # stamp -> (positions, velocities); realtime keeps the latest
         self.nozzle = {}
         self.latest_ref_ns = -1
+        self.pending_refs = []        # lockstep: references not yet due, by stamp
         self.last_answered = None     # (stamp, command message) of the last lockstep step
         self.problems = {}            # what went wrong with inputs, for /diagnostics
         self.rejected = {'motor': 0, 'nozzle': 0, 'reference': 0}
@@ -192,16 +193,23 @@ class ControllerNode(Node):
             self.rejected['reference'] += 1
             self.problems['reference'] = f'{exc}; keeping the last valid reference'
             return
+        self.latest_ref_ns = max(self.latest_ref_ns, stamp)
+        if not self.lockstep:
+            self._use_reference(stamp, refs)
+            return
+        # lockstep: a step uses the reference due at its own stamp, whatever else has come in
+        self.pending_refs.append((stamp, refs))
+        self.pending_refs.sort(key=lambda r: r[0])
+        for s in sorted(set(self.motor) & set(self.nozzle)):
+            self._lockstep_try(s)
+
+    def _use_reference(self, stamp: int, refs) -> None:
         for cc, ch, (angle, rate, acc) in zip(self.channels, CHANNEL_NAMES, refs):
             result = cc.set_reference(ReferenceSample(stamp * 1e-9, angle, rate, acc))
             if not result.accepted:
                 self.rejected['reference'] += 1
             if result.reason:
                 self.problems[f'reference {ch}'] = result.reason
-        self.latest_ref_ns = max(self.latest_ref_ns, stamp)
-        if self.lockstep:
-            for s in sorted(set(self.motor) & set(self.nozzle)):
-                self._lockstep_try(s)
 
     def _on_arm(self, request: SetBool.Request, response: SetBool.Response):
         if request.data:
@@ -289,6 +297,8 @@ class ControllerNode(Node):
         due = (stamp // self.ref_period_ns) * self.ref_period_ns
         if self.latest_ref_ns < due:
             return                   # the reference of this step is not in yet
+        while self.pending_refs and self.pending_refs[0][0] <= stamp:
+            self._use_reference(*self.pending_refs.pop(0))
         self.stats.tick(time.perf_counter())
         cmd = self._control(stamp)
         self.last_answered = (stamp, cmd)

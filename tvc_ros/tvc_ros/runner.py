@@ -31,11 +31,18 @@ from rclpy.task import Future
 
 from tvc_core.params import ParameterError
 
-__all__ = ['run', 'ros_environment']
+__all__ = ['run', 'ros_environment', 'FASTDDS_PROFILE']
+
+
+FASTDDS_PROFILE = os.path.join(os.path.dirname(os.path.abspath(__file__)), 'fastdds.xml')
 
 
 def ros_environment() -> None:
+    """Defaults every tvc process runs with, unless the user set them: DDS discovery on this
+    machine only (``SUBNET`` to span machines), and the suite's Fast DDS profile (fastdds.xml:
+    50 ms heartbeats, so a sample a busy receiver missed is repaired rather than lost)."""
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    os.environ.setdefault('FASTRTPS_DEFAULT_PROFILES_FILE', FASTDDS_PROFILE)
 
 
 def realtime_priority(name: str) -> str:

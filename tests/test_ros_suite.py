@@ -1,0 +1,185 @@
+"""The ROS 2 node suite end to end: layout, lockstep, realtime, replay and bags (issue #3).
+
+The HIL runs are module fixtures (one lockstep and one realtime run of the robust scenario,
+20 s each), shared by the tests that read them.
+"""
+
+import json
+import os
+from pathlib import Path
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from tvc_core.bag import BagReader, joint_state_arrays_many
+from tvc_core.interface import TOPICS
+from tvc_core.runbag import read_run
+from tvc_core.scenarios import scenario
+from tvc_core.sim import simulate
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = {'tvc_plant_node': 'plant_node', 'tvc_controller_node': 'controller_node',
+            'tvc_autopilot_node': 'autopilot_node', 'tvc_bringup': 'recorder',
+            'tvc_core': 'tvc'}
+
+
+def tvc(*args, timeout=600):
+    return subprocess.run([sys.executable, '-m', 'tvc_core.cli', *args], capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def hil(tmp_path_factory, clock):
+    out = tmp_path_factory.mktemp(f'hil-{clock}') / 'run'
+    proc = tvc('hil', '--scenario', 'robust', '--clock', clock, '--duration', '20',
+               '--out', str(out), '--json')
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    lines = [line for line in proc.stdout.splitlines() if line.strip()]
+    assert len(lines) == 1, proc.stdout[-2000:]
+    return out, json.loads(lines[0])
+
+
+@pytest.fixture(scope='module')
+def lockstep(tmp_path_factory):
+    return hil(tmp_path_factory, 'lockstep')
+
+
+@pytest.fixture(scope='module')
+def realtime(tmp_path_factory):
+    return hil(tmp_path_factory, 'realtime')
+
+
+def test_colcon_workspace_has_the_ros2_run_layout(tmp_path):
+    """`colcon build` in ros2_ws/ installs each executable where `ros2 run` looks for it."""
+    base = tmp_path / 'ws'
+    proc = subprocess.run(
+        [str(Path(sys.executable).parent / 'colcon'), 'build', '--base-paths',
+         str(ROOT / 'ros2_ws' / 'src'), '--build-base', str(base / 'build'), '--install-base',
+         str(base / 'install'), '--event-handlers', 'console_direct-'],
+        cwd=str(tmp_path), capture_output=True, text=True, timeout=300,
+        env={**os.environ, 'COLCON_LOG_PATH': str(base / 'log')})
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    install = base / 'install'
+    for pkg, exe in PACKAGES.items():
+        assert (install / pkg / 'lib' / pkg / exe).is_file(), (pkg, exe)
+        assert (install / pkg / 'share' / pkg / 'package.xml').is_file()
+        assert (install / pkg / 'share' / 'ament_index' / 'resource_index' / 'packages'
+                / pkg).is_file()
+    for pkg, cfg in (('tvc_plant_node', 'plant.yaml'), ('tvc_controller_node',
+                                                       'controller.yaml'),
+                     ('tvc_autopilot_node', 'autopilot.yaml')):
+        assert (install / pkg / 'share' / pkg / 'config' / cfg).is_file()
+    assert (install / 'tvc_bringup' / 'share' / 'tvc_bringup' / 'launch'
+            / 'tvc_hil.launch.py').is_file()
+    # the installed executable runs: it reads its parameters and refuses a bad one by name
+    site = [str(p) for p in install.glob('*/lib/python3.11/site-packages')]
+    env = {**os.environ, 'PYTHONPATH': os.pathsep.join(site)}
+    exe = install / 'tvc_plant_node' / 'lib' / 'tvc_plant_node' / 'plant_node'
+    run = subprocess.run([str(exe), '--ros-args', '-p', 'pitch.actuator.nozzle_limit_rad:=-1.0'],
+                         capture_output=True, text=True, timeout=60, env=env)
+    assert run.returncode == 2, run.stdout + run.stderr
+    assert 'pitch.actuator.nozzle_limit_rad' in run.stderr + run.stdout
+
+
+def test_launch_file_compiles():
+    src = (ROOT / 'tvc_bringup' / 'launch' / 'tvc_hil.launch.py').read_text()
+    compile(src, 'tvc_hil.launch.py', 'exec')
+
+
+def test_config_files_are_the_generated_defaults():
+    from tvc_bringup.cli import default_parameters
+    for pkg, node, name in (('tvc_plant_node', 'tvc_plant', 'plant.yaml'),
+                            ('tvc_controller_node', 'tvc_controller', 'controller.yaml'),
+                            ('tvc_autopilot_node', 'tvc_autopilot', 'autopilot.yaml')):
+        assert (ROOT / pkg / 'config' / name).read_text() == default_parameters(node), name
+
+
+def test_lockstep_run_equals_tvc_sim(lockstep):
+    """The nodes add nothing but transport: same nozzle trajectory as tvc sim, to 1e-9 rad."""
+    out, report = lockstep
+    run = read_run(str(out))
+    sc = scenario('robust')
+    sim = simulate(sc.channels, duration_s=20.0, seed=0)
+    for ch in ('pitch', 'yaw'):
+        a = run.channels[ch].state[:, 2]
+        b = sim.channels[ch].state[:, 2]
+        assert len(a) == len(b) == 20001
+        assert np.max(np.abs(a - b)) < 1e-9
+        assert np.max(np.abs(run.channels[ch].command_nm - sim.channels[ch].command_nm)) < 1e-9
+    assert report['spec_met'] is True
+    assert report['timing']['recorder']['drops'] == 0
+
+
+def test_separate_processes_talk_over_topics(lockstep):
+    out, report = lockstep
+    logs = {p.stem: p.read_text() for p in (out / 'logs').glob('*.log')}
+    assert set(logs) == {'tvc_plant', 'tvc_controller', 'tvc_autopilot', 'tvc_recorder'}
+    stats = {p.stem: json.loads(p.read_text()) for p in (out / 'stats').glob('*.json')}
+    assert {'tvc_plant', 'tvc_controller', 'tvc_recorder'} <= set(stats)
+    # every node's traffic reached the recorder through DDS
+    reader = BagReader(str(out))
+    names = {t.name for t in reader.topics}
+    assert {t.name for t in TOPICS} <= names
+    diag_sources = set()
+    for m in reader.decoded('/diagnostics'):
+        diag_sources |= {s.name.split(':')[0] for s in m.message.status}
+    assert {'tvc_plant', 'tvc_controller', 'tvc_autopilot'} <= diag_sources
+
+
+@pytest.mark.parametrize('which', ['lockstep', 'realtime'])
+def test_every_bag_decodes_and_its_counts_match(which, request):
+    out, _ = request.getfixturevalue(which)
+    reader = BagReader(str(out), strict=True)
+    meta = reader.metadata
+    assert meta['version'] == 9
+    counts = {t['topic_metadata']['name']: t['message_count']
+              for t in meta['topics_with_message_count']}
+    seen = {}
+    for m in reader.decoded():
+        seen[m.topic] = seen.get(m.topic, 0) + 1
+        assert m.message is not None
+    assert seen == {k: v for k, v in counts.items() if v}
+    assert sum(seen.values()) == meta['message_count']
+    assert meta['files'][0]['message_count'] == meta['message_count']
+
+
+def test_replay_into_a_fresh_controller_reproduces_the_commands(lockstep, tmp_path):
+    """Golden log through ROS: replay the sensor and reference topics into a new lockstep
+    controller node and record what it commands."""
+    out, _ = lockstep
+    from tvc_bringup.hil import Bringup, node_parameters
+    b = Bringup(str(tmp_path / 'replay'))
+    channels = scenario('robust').channels
+    try:
+        b.start('tvc_recorder', {'tvc_recorder': {'ros__parameters': {
+            'output': str(tmp_path / 'replay'),
+            'topics': ['/tvc/motor/torque_command']}}})
+        b.start('tvc_controller', node_parameters('tvc_controller', channels, {
+            'clock_mode': 'lockstep', 'auto_arm': True}))
+        time.sleep(3.0)
+        proc = tvc('replay', str(out), '--rate', '1', '--start-delay', '2', '--topics',
+                   '/tvc/reference', '/tvc/motor/joint_states', '/tvc/nozzle/joint_states')
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        time.sleep(1.0)
+    finally:
+        b.stop_all()
+    new = joint_state_arrays_many(BagReader(str(tmp_path / 'replay')),
+                                  ['/tvc/motor/torque_command'])['/tvc/motor/torque_command']
+    old = joint_state_arrays_many(BagReader(str(out)),
+                                  ['/tvc/motor/torque_command'])['/tvc/motor/torque_command']
+    assert len(new[0]) == len(old[0]) == 20001
+    assert np.array_equal(new[0], old[0])
+    assert np.array_equal(new[4], old[4])
+
+
+def test_realtime_keeps_rate_and_meets_the_specification(realtime):
+    out, report = realtime
+    c = report['timing']['controller']
+    timing = (f"controller {c['mean_rate_hz']} Hz, period p99 {c['period_p99_us']} us, "
+              f"max {c['period_max_us']} us, {c['deadline_misses']} deadline misses, "
+              f"latency p99 {c['latency_p99_us']} us")
+    assert abs(c['rate_error_pct']) < 1.0, timing
+    assert report['spec_met'] is True, (report['spec'], timing)
+    assert report['timing']['recorder']['drops'] == 0
