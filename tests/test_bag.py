@@ -264,7 +264,7 @@ def test_empty_bag_and_writer_lifecycle(tmp_path):
     assert 'closed' in single_line(err)
     with pytest.raises(BagError) as err:
         BagWriter(tmp_path / 'empty')
-    assert 'already exists' in single_line(err)
+    assert 'already holds a bag' in single_line(err)
 
 
 def test_writer_closes_on_exception_and_rejects_bad_input(tmp_path):

@@ -67,7 +67,8 @@ class RecorderNode(Node):
             'exclude', '^/rosout$|^/parameter_events$',
             _desc('regular expression of topics not to record')).value
         self.depth = self.declare_parameter(
-            'depth', 1000, _desc('history depth of the subscriptions')).value
+            'depth', 10000, _desc('history depth of the subscriptions: how many messages per '
+                                  'topic may wait while the recorder is busy')).value
         self.discovery_s = self.declare_parameter(
             'discovery_period_s', 0.2, _desc('how often to look for new topics [s]')).value
         self.poll_s = self.declare_parameter(
