@@ -64,7 +64,7 @@ def open_loop(params, substeps):
 
 def test_linear_plant_is_integrated_exactly():
     """No dead-zone: one matrix exponential per sample, within 1e-10 rad of DOP853."""
-    ref, ours, _ = open_loop(ActuatorParams(), 1)
+    ref, ours, _ = open_loop(ActuatorParams(), 2)
     assert np.max(np.abs(ref[:, 2] - ours[:, 2])) < 1e-10
     assert np.max(np.abs(ref[:, 0] - ours[:, 0])) < 1e-7
 
@@ -144,4 +144,4 @@ def test_invalid_construction():
     with pytest.raises(ValueError, match='dt'):
         ChannelPlant(ActuatorParams(), 0.0)
     with pytest.raises(ValueError, match='substeps'):
-        ChannelPlant(ActuatorParams(), 1e-3, substeps=0)
+        ChannelPlant(ActuatorParams(), 1e-3, substeps=1)

@@ -14,8 +14,9 @@ disturbance torque w [N m] at the nozzle.
 
 D is the dead-zone of eq. (4). Between two samples the input is held; the plant is linear in
 each of its regions (dead-zone engaged above U+, in the gap, engaged below U-; nozzle free or
-resting on a hard stop), so each region is integrated exactly by its matrix exponential. A
-sample in which the region changes is split into ``substeps`` exact sub-intervals.
+resting on a hard stop), so each region is integrated exactly by its matrix exponential. In a
+sample in which the region changes, the interval is halved around the change, down to
+dt / ``substeps``.
 """
 
 from __future__ import annotations
@@ -93,14 +94,16 @@ class ChannelPlant:
     dt : float
         Sample period [s]: the input is held over each call of :meth:`step`.
     substeps : int
-        Exact sub-intervals used in a sample in which the plant changes region.
+        The finest subdivision of a sample in which the plant changes region (rounded up to
+        a power of two): the interval is halved around the change down to dt / substeps.
     """
 
     def __init__(self, params: ActuatorParams, dt: float, substeps: int = 64) -> None:
         if not (dt > 0.0 and math.isfinite(dt)):
             raise ValueError(f'dt = {dt!r}: must be a positive, finite sample period')
-        if substeps < 1:
-            raise ValueError(f'substeps = {substeps!r}: must be >= 1')
+        if substeps < 2:
+            raise ValueError(f'substeps = {substeps!r}: must be >= 2 (it is rounded up to a '
+                             'power of two)')
         self.params = params
         self.derived = Derived.of(params)
         self.dt = dt
@@ -110,9 +113,10 @@ class ChannelPlant:
         self._upper = params.deadzone_upper_nm
         self._lower = params.deadzone_lower_nm
         self._has_deadzone = self._upper > 0.0 or self._lower < 0.0
-        self._full = [self._discretise(r, dt) for r in range(9)]
-        self._half = [self._discretise(r, dt / 2.0) for r in range(9)]
-        self._sub = [self._discretise(r, dt / substeps) for r in range(9)]
+        # exact discretisations of every region for dt, dt/2, ..., dt/substeps
+        self._finest = max(1, math.ceil(math.log2(substeps)))
+        self._levels = [[self._discretise(r, dt / (1 << j)) for r in range(9)]
+                        for j in range(self._finest + 1)]
         self.x = [0.0, 0.0, 0.0, 0.0]
         self.t = 0.0
         self.at_stop = 0          # 0 free, +1 on the upper stop, -1 on the lower stop
@@ -222,6 +226,14 @@ class ChannelPlant:
                 p2[0] * x0 + p2[1] * x1 + p2[2] * x2 + p2[3] * x3 + g2[0] * u + g2[1] * w + g2[2],
                 p3[0] * x0 + p3[1] * x1 + p3[2] * x2 + p3[3] * x3 + g3[0] * u + g3[1] * w + g3[2]]
 
+    def _zone_after(self, mats: tuple[tuple, tuple], x: list[float], u: float, w: float) -> int:
+        """The dead-zone region after one step of ``mats``, from the two angles alone."""
+        (p0, _, p2, _), (g0, _, g2, _) = mats
+        x0, x1, x2, x3 = x
+        th_m = p0[0] * x0 + p0[1] * x1 + p0[2] * x2 + p0[3] * x3 + g0[0] * u + g0[1] * w + g0[2]
+        th_n = p2[0] * x0 + p2[1] * x1 + p2[2] * x2 + p2[3] * x3 + g2[0] * u + g2[1] * w + g2[2]
+        return self._zone((th_m, 0.0, th_n, 0.0))
+
     def _enforce_stop(self, x: list[float]) -> list[float]:
         """Inelastic hard stop: the nozzle never passes +-limit, and rests exactly on it."""
         lim = self.limit_rad
@@ -247,28 +259,39 @@ class ChannelPlant:
         u = lim if torque_nm > lim else (-lim if torque_nm < -lim else torque_nm)
         self.last_torque_nm = u
         x = self.x
-        region = self._region(x, w_nm)
         if not self._has_deadzone and not self.at_stop:
-            new = self._apply(self._full[region], x, u, w_nm)
+            new = self._apply(self._levels[0][self._region(x, w_nm)], x, u, w_nm)
             if -self.limit_rad <= new[2] <= self.limit_rad:
                 self.x = new
                 self.t += self.dt
                 return new
-        elif self._has_deadzone and not self.at_stop:
-            # one exact step if the region is the same at the start, middle and end
-            new = self._apply(self._full[region], x, u, w_nm)
-            mid = self._apply(self._half[region], x, u, w_nm)
-            if (self._zone(new) == region and self._zone(mid) == region
-                    and -self.limit_rad <= new[2] <= self.limit_rad):
-                self.x = new
-                self.t += self.dt
-                return new
-        for _ in range(self.substeps):
-            region = self._region(x, w_nm)
-            x = self._enforce_stop(self._apply(self._sub[region], x, u, w_nm))
-        self.x = x
+        self.x = x = self._integrate(x, u, w_nm, 0)
         self.t += self.dt
         return x
+
+    def _integrate(self, x: list[float], u: float, w: float, level: int) -> list[float]:
+        """One interval of dt / 2^level: exact in one region, halved where the region changes.
+
+        An interval is taken whole when its region is the same at its start, middle and end
+        (and no hard stop is involved); otherwise both halves are integrated the same way, down
+        to dt / substeps, where the region at the start of each piece holds. So only the pieces
+        around a change of region are refined: a few dozen matrix products per sample instead
+        of ``substeps`` everywhere.
+        """
+        if level < self._finest and not self.at_stop:
+            region = self._zone(x)
+            new = self._apply(self._levels[level][region], x, u, w)
+            if -self.limit_rad <= new[2] <= self.limit_rad and self._zone(new) == region and \
+                    self._zone_after(self._levels[level + 1][region], x, u, w) == region:
+                return new
+            half = self._integrate(x, u, w, level + 1)
+            return self._integrate(half, u, w, level + 1)
+        if level < self._finest:            # on a stop: the finest pieces, region by region
+            for _ in range(1 << (self._finest - level)):
+                x = self._enforce_stop(self._apply(self._levels[self._finest][
+                    self._region(x, w)], x, u, w))
+            return x
+        return self._enforce_stop(self._apply(self._levels[level][self._region(x, w)], x, u, w))
 
     def reset(self, state: PlantState | None = None) -> None:
         s = state or PlantState()

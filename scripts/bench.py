@@ -1,0 +1,140 @@
+#!/usr/bin/env python3
+"""Benchmarks of tvc-hil: prints figures, asserts nothing (the tests assert behaviour).
+
+    .venv/bin/python scripts/bench.py            # offline figures and the ROS suite's
+    .venv/bin/python scripts/bench.py --offline  # only tvc_core: simulation and controller
+
+Offline: wall time of a 20 s two-channel ``robust`` run (target < 0.5 s, 40x real time) and the
+controller's compute time per channel-step (target < 15 us): the law alone, and with its
+reference guard and sensor supervision as the node runs it. ROS (real processes, this machine):
+a 20 s ``realtime`` run -- controller period jitter p50/p99/max, sensor-to-command latency,
+deadline misses, recorder drops, CPU per node -- and the speed of a 20 s ``lockstep`` run.
+Figures are the best of a few repetitions where noted; the machine's load is printed with them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+
+os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+
+
+def offline(repeats: int) -> dict:
+    from tvc_core.controllers import SlidingModeController
+    from tvc_core.scenarios import scenario
+    from tvc_core.sensors import SensorSample
+    from tvc_core.sim import simulate
+    from tvc_core.supervisor import ChannelController
+    sc = scenario('robust')
+    walls = []
+    result = None
+    for _ in range(repeats):
+        result = simulate(sc.channels, duration_s=20.0)
+        walls.append(result.wall_time_s)
+    out = {'sim_20s_two_channels_s': min(walls), 'sim_runs_s': walls,
+           'real_time_factor': 20.0 / min(walls)}
+    run = result.channels['pitch']
+    samples = [SensorSample(t, m, n) for t, (m, n) in zip(run.t, run.measured)]
+    refs = [tuple(r) for r in run.ref]
+    cfg = sc.channels['pitch']
+    for label, make in (('law_us_per_channel_step',
+                         lambda: SlidingModeController(cfg.actuator, cfg.smc, 1e-3)),
+                        ('node_step_us_per_channel_step',
+                         lambda: ChannelController('smc', cfg, 1e-3))):
+        best = float('inf')
+        for _ in range(repeats):
+            ctrl = make()
+            if label.startswith('law'):
+                t0 = time.perf_counter()
+                for y, r in zip(samples, refs):
+                    ctrl.update(y, r)
+            else:
+                from tvc_core.reference import ReferenceSample
+                ctrl.set_reference(ReferenceSample(0.0, 0.0))
+                t0 = time.perf_counter()
+                for y in samples:
+                    ctrl.step(y)
+            best = min(best, (time.perf_counter() - t0) / len(samples) * 1e6)
+        out[label] = best
+    return out
+
+
+def ros(duration: float) -> dict:
+    out = {}
+    for clock in ('realtime', 'lockstep'):
+        with tempfile.TemporaryDirectory() as tmp:
+            t0 = time.monotonic()
+            proc = subprocess.run([sys.executable, '-m', 'tvc_core.cli', 'hil', '--scenario',
+                                   'robust', '--clock', clock, '--duration', str(duration),
+                                   '--out', os.path.join(tmp, 'run'), '--json'],
+                                  capture_output=True, text=True)
+            wall = time.monotonic() - t0
+            if proc.returncode != 0:
+                out[clock] = {'error': proc.stderr.strip().splitlines()[-1:]}
+                continue
+            report = json.loads(proc.stdout)
+            timing = report['timing']
+            entry = {'wall_s': wall, 'spec_met': report['spec_met'],
+                     'max_abs_error_deg': {c: report['channels'][c]['max_abs_error_deg']
+                                           for c in report['channels']},
+                     'rms_error_after_2s_deg': {c: report['channels'][c]['rms_error_after_2s_deg']
+                                                for c in report['channels']},
+                     'recorder_messages': timing['recorder']['messages'],
+                     'recorder_drops': timing['recorder']['drops']}
+            span = duration + (3.0 if clock == 'realtime' else 0.0)
+            for node in ('plant', 'controller', 'recorder'):
+                cpu = timing.get(node, {}).get('cpu_s')
+                if cpu is not None:
+                    entry[f'cpu_{node}_pct'] = 100.0 * cpu / max(span, 1e-9)
+            c = timing.get('controller', {})
+            entry.update({k: c.get(k) for k in (
+                'mean_rate_hz', 'rate_error_pct', 'deadline_misses', 'period_p50_us',
+                'period_p99_us', 'period_max_us', 'jitter_p50_us', 'jitter_p99_us',
+                'jitter_max_us', 'latency_p50_us', 'latency_p99_us', 'latency_max_us',
+                'work_p50_us', 'work_p99_us')})
+            if clock == 'lockstep':
+                p = timing.get('plant', {})
+                entry['steps'] = p.get('steps')
+                entry['lockstep_speed_x_real_time'] = (
+                    duration * p['mean_rate_hz'] / (duration * 1000.0)
+                    if p.get('mean_rate_hz') else None)
+            out[clock] = entry
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('--offline', action='store_true', help='skip the ROS runs')
+    ap.add_argument('--repeats', type=int, default=5)
+    ap.add_argument('--duration', type=float, default=20.0)
+    ap.add_argument('--json', action='store_true')
+    args = ap.parse_args()
+    load = os.getloadavg()
+    res = {'machine': {'cpus': os.cpu_count(), 'loadavg_1_5_15': load},
+           'offline': offline(args.repeats)}
+    if not args.offline:
+        res['ros'] = ros(args.duration)
+    if args.json:
+        print(json.dumps(res, indent=2))
+        return 0
+    o = res['offline']
+    print(f'machine: {res["machine"]["cpus"]} CPUs, load {load[0]:.2f} {load[1]:.2f} '
+          f'{load[2]:.2f}')
+    print(f'tvc sim robust, 20 s, 2 channels: {o["sim_20s_two_channels_s"]:.3f} s '
+          f'(best of {args.repeats}; {o["real_time_factor"]:.0f}x real time)')
+    print(f'SMC law: {o["law_us_per_channel_step"]:.2f} us per channel-step; with guard and '
+          f'supervision: {o["node_step_us_per_channel_step"]:.2f} us')
+    for clock, e in res.get('ros', {}).items():
+        print(f'tvc hil {clock}: ' + ', '.join(
+            f'{k} {v:.4g}' if isinstance(v, float) else f'{k} {v}' for k, v in e.items()))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,103 @@
+"""The tvc command as a user runs it: help, JSON output, bad input, bags and figures."""
+
+import json
+from pathlib import Path
+import subprocess
+import sys
+
+import pytest
+
+KEYS = ('settling_time_s', 'overshoot_pct', 'steady_state_error_pct', 'max_abs_error_deg',
+        'rms_error_deg', 'peak_torque_nm', 'peak_current_a', 'chattering')
+
+
+def tvc(*args, timeout=300):
+    return subprocess.run([sys.executable, '-m', 'tvc_core.cli', *args], capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def test_help():
+    top = tvc('--help')
+    assert top.returncode == 0 and 'sim' in top.stdout and 'report' in top.stdout
+    sim = tvc('sim', '--help')
+    assert sim.returncode == 0
+    for flag in ('--scenario', '--controller', '--rate', '--sensors', '--duration', '--seed',
+                 '--out', '--json'):
+        assert flag in sim.stdout
+
+
+@pytest.mark.parametrize('scenario', ['step', 'sine'])
+def test_json_is_exactly_one_object_with_the_metrics(scenario):
+    proc = tvc('sim', '--scenario', scenario, '--json', '--duration', '1.0')
+    assert proc.returncode == 0, proc.stderr
+    obj = json.loads(proc.stdout)                  # the whole of stdout is one object
+    for ch in ('pitch', 'yaw'):
+        assert all(k in obj['channels'][ch] for k in KEYS)
+    assert obj['scenario'] == scenario and obj['rate_hz'] == 1000.0
+    assert obj['sensors'] == 'realistic' and obj['controller'] == 'smc'
+
+
+def test_step_meets_its_spec_on_the_command_line():
+    obj = json.loads(tvc('sim', '--scenario', 'step', '--json').stdout)
+    assert obj['spec_met'] is True
+    assert obj['channels']['pitch']['settling_time_s'] < 0.2
+
+
+def test_literal_law_is_runnable_and_fails():
+    proc = tvc('sim', '--scenario', 'step', '--controller', 'smc-literal', '--sensors', 'ideal',
+               '--duration', '0.1', '--json')
+    assert proc.returncode == 0
+    obj = json.loads(proc.stdout)
+    assert obj['spec_met'] is False
+    assert obj['channels']['pitch']['saturated_pct'] > 50.0
+
+
+@pytest.mark.parametrize('text, key', [
+    ('pitch:\n  smc:\n    eta: -5\n', 'pitch.smc.eta'),
+    ('common:\n  actuator:\n    motor_inertia_kg_m2: .nan\n', 'common.actuator.motor_inertia_kg_m2'),
+    ('pitch:\n  smc:\n    etaa: 5\n', 'pitch.smc.etaa'),
+    ('roll:\n  smc:\n    eta: 5\n', 'roll'),
+])
+def test_bad_parameter_file_is_one_line_and_exit_2(tmp_path, text, key):
+    f = tmp_path / 'p.yaml'
+    f.write_text(text)
+    proc = tvc('sim', '--scenario', 'step', '--params', str(f))
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and key in lines[0] and 'Traceback' not in proc.stderr
+
+
+def test_parameter_file_changes_the_run(tmp_path):
+    f = tmp_path / 'p.yaml'
+    f.write_text('common:\n  smc:\n    k: 10.0\n    eta: 40.0\n')
+    slow = json.loads(tvc('sim', '--scenario', 'step', '--params', str(f), '--json').stdout)
+    fast = json.loads(tvc('sim', '--scenario', 'step', '--json').stdout)
+    assert slow['channels']['pitch']['settling_time_s'] > fast['channels']['pitch'][
+        'settling_time_s']
+
+
+def test_out_writes_a_bag_figures_and_the_same_report(tmp_path):
+    out = tmp_path / 'run'
+    sim = tvc('sim', '--scenario', 'robust', '--duration', '3', '--out', str(out), '--json')
+    assert sim.returncode == 0, sim.stderr
+    assert (out / 'metadata.yaml').is_file() and (out / 'run_0.mcap').is_file()
+    figures = sorted(p.name for p in (out / 'figures').glob('*.png'))
+    assert figures == ['adaptive.png', 'control.png', 'error.png', 'friction.png',
+                       'tracking.png']
+    report = tvc('report', str(out), '--json')
+    assert report.returncode == 0, report.stderr
+    a, b = json.loads(sim.stdout), json.loads(report.stdout)
+    assert a['channels'] == b['channels']
+    assert b['scenario'] == 'robust' and b['spec'] == a['spec']
+    (tmp_path / 'fig').mkdir()
+    drawn = tvc('report', str(out), '--out', str(tmp_path / 'fig'))
+    assert drawn.returncode == 0
+    assert len(list((tmp_path / 'fig').glob('*.png'))) == 5
+
+
+def test_interface_table_lists_every_topic():
+    from tvc_core.interface import TOPICS
+    proc = tvc('interface')
+    assert proc.returncode == 0
+    for t in TOPICS:
+        assert f'`{t.name}`' in proc.stdout and t.type in proc.stdout
