@@ -42,8 +42,8 @@ def _desc(text: str) -> ParameterDescriptor:
 class AutopilotNode(Node):
     """References of both channels at a fixed rate."""
 
-    def __init__(self, defaults: dict[str, ChannelConfig] | None = None) -> None:
-        super().__init__('tvc_autopilot')
+    def __init__(self, defaults: dict[str, ChannelConfig] | None = None, **node_kwargs) -> None:
+        super().__init__('tvc_autopilot', **node_kwargs)
         self.done = Future()
         base = defaults or scenario('robust').channels
         self.rate_hz = self.declare_parameter('rate_hz', 100.0,

@@ -55,8 +55,8 @@ def _spec(qos) -> QosSpec:
 class RecorderNode(Node):
     """Records the suite's topics into ``output``."""
 
-    def __init__(self) -> None:
-        super().__init__('tvc_recorder')
+    def __init__(self, **node_kwargs) -> None:
+        super().__init__('tvc_recorder', **node_kwargs)
         self.done = Future()
         self.output = self.declare_parameter(
             'output', '', _desc('bag directory to create (must not exist or be empty)')).value

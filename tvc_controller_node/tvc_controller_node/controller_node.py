@@ -63,8 +63,8 @@ def _desc(text: str, read_only: bool = True) -> ParameterDescriptor:
 class ControllerNode(Node):
     """Both channels' controllers, supervisors and arming."""
 
-    def __init__(self, defaults: dict[str, ChannelConfig] | None = None) -> None:
-        super().__init__('tvc_controller')
+    def __init__(self, defaults: dict[str, ChannelConfig] | None = None, **node_kwargs) -> None:
+        super().__init__('tvc_controller', **node_kwargs)
         self.done = Future()
         base = defaults or scenario('robust').channels
         self.kind = self.declare_parameter(
@@ -141,11 +141,13 @@ class ControllerNode(Node):
         self.latest_ref_ns = -1
         self.pending_refs = []        # lockstep: references not yet due, by stamp
         self.last_answered = None     # (stamp, command message) of the last lockstep step
-        self.problems = {}            # what went wrong with inputs, for /diagnostics
+        self.problems = {}            # input -> (what was wrong, when), for /diagnostics
+        self.warn_hold_s = 5.0
         self.rejected = {'motor': 0, 'nozzle': 0, 'reference': 0}
         self.stats = LoopStats(self.T)
         self.steps = 0
         self.held = 0                 # realtime ticks without a new sample
+        self.arrival = {'motor': None, 'nozzle': None}   # monotonic time of the newest sample
         self.last_stamp = None
         self.last_cmd = None
         self.states = [cc.state for cc in self.channels]
@@ -164,16 +166,25 @@ class ControllerNode(Node):
     # ---- inputs ------------------------------------------------------------------------------
     def _sensor(self, msg: JointState, which: str, names: list[str], store: dict) -> int | None:
         try:
-            stamp, pos, vel = parse_joint_positions(msg, names, f'{which} sensors', True)
-        except MessageError as exc:
+            stamp, pos, vel = parse_joint_positions(msg, names, f'{which} sensors', True,
+                                                    allow_nonfinite=True)
+        except MessageError as exc:        # names or lengths wrong: the sample is unusable
             self.rejected[which] += 1
-            self.problems[which] = str(exc)
+            self._problem(which, str(exc))
             return None
         if self.lockstep:
             store[stamp] = (pos, vel)
-        else:
-            store.clear()
-            store[stamp] = (pos, vel)
+            return stamp
+        last = next(iter(store), None)
+        if last is not None and stamp < last:
+            self.rejected[which] += 1
+            self._problem(which, f'stamp went back by {(last - stamp) * 1e-6:.3f} ms; '
+                          'sample dropped')
+            return None
+        if stamp != last:
+            self.arrival[which] = time.monotonic()     # a new sample, not a repeat
+        store.clear()
+        store[stamp] = (pos, vel)
         return stamp
 
     def _on_motor(self, msg: JointState) -> None:
@@ -191,7 +202,7 @@ class ControllerNode(Node):
             stamp, refs = parse_reference(msg, self.nozzle_names)
         except MessageError as exc:
             self.rejected['reference'] += 1
-            self.problems['reference'] = f'{exc}; keeping the last valid reference'
+            self._problem('reference', f'{exc}; keeping the last valid reference')
             return
         self.latest_ref_ns = max(self.latest_ref_ns, stamp)
         if not self.lockstep:
@@ -209,7 +220,13 @@ class ControllerNode(Node):
             if not result.accepted:
                 self.rejected['reference'] += 1
             if result.reason:
-                self.problems[f'reference {ch}'] = result.reason
+                self._problem(f'reference {ch}', result.reason)
+
+    def _problem(self, what: str, text: str) -> None:
+        """Remember a rejected input for /diagnostics (WARN for ``warn_hold_s``)."""
+        if self.problems.get(what, ('', 0))[0] != text:
+            self.get_logger().warning(f'{what}: {text}')
+        self.problems[what] = (text, time.monotonic())
 
     def _on_arm(self, request: SetBool.Request, response: SetBool.Response):
         if request.data:
@@ -238,6 +255,15 @@ class ControllerNode(Node):
             values.extend(out.internals)
             rho = cc.adaptive_parameters if cc.state == ARMED else []
             values.extend(rho if len(rho) == self.rho_count else [math.nan] * self.rho_count)
+        self._log_states()
+        cmd = self.msg_cmd.fill(stamp, effort=torques)
+        self.pub_cmd.publish(cmd)
+        self.pub_state.publish(self.msg_state.fill_values(stamp, values))
+        self.steps += 1
+        self.stats.work(time.perf_counter() - t0)
+        return cmd
+
+    def _log_states(self) -> None:
         for c, cc in enumerate(self.channels):
             if cc.state != self.states[c]:
                 text = f'{CHANNEL_NAMES[c]}: {self.states[c]} -> {cc.state}: {cc.reason}'
@@ -246,12 +272,6 @@ class ControllerNode(Node):
                 else:
                     self.get_logger().info(text)
                 self.states[c] = cc.state
-        cmd = self.msg_cmd.fill(stamp, effort=torques)
-        self.pub_cmd.publish(cmd)
-        self.pub_state.publish(self.msg_state.fill_values(stamp, values))
-        self.steps += 1
-        self.stats.work(time.perf_counter() - t0)
-        return cmd
 
     def _tick(self) -> None:
         self.stats.tick(time.perf_counter())
@@ -262,14 +282,18 @@ class ControllerNode(Node):
         now_ns = self.get_clock().now().nanoseconds
         stamp = next(iter(self.motor), None)
         nstamp = next(iter(self.nozzle), None)
-        timeout_ns = int(self.channels[0].cfg.supervisor.sensor_timeout_periods * self.T * 1e9)
-        fresh = stamp is not None and nstamp is not None and \
-            now_ns - min(stamp, nstamp) <= timeout_ns
-        if not fresh:
+        timeout_s = self.channels[0].cfg.supervisor.sensor_timeout_periods * self.T
+        # staleness counts from when a new sample last arrived (stamps may be wrong too)
+        ages = [time.monotonic() - self.arrival[w] if self.arrival[w] is not None else None
+                for w in ('motor', 'nozzle')]
+        if any(a is None or a > timeout_s for a in ages):
+            seen = [a for a in ages if a is not None]
             for cc in self.channels:
-                if stamp is not None or cc.state == ARMED:
-                    age = 'never' if stamp is None else f'{(now_ns - stamp) * 1e-6:.1f} ms ago'
-                    cc.fault(f'sensor samples stale (last {age})', now_ns * 1e-9)
+                if seen or cc.state == ARMED:
+                    what = ', '.join(f'{w} {"never" if a is None else f"{a * 1e3:.1f} ms ago"}'
+                                     for w, a in zip(('motor', 'nozzle'), ages))
+                    cc.fault(f'sensor samples stale (last new: {what})', now_ns * 1e-9)
+            self._log_states()
             torques = [0.0] * len(self.channels)
             self.pub_cmd.publish(self.msg_cmd.fill(now_ns, effort=torques))
             return
@@ -318,9 +342,11 @@ class ControllerNode(Node):
                 'state': cc.state, 'faults': cc.faults, 'controller': self.kind,
                 'last_fault': cc.last_fault or 'none',
                 'reference_problem': cc.reference_problem or 'none'}))
-        worst = 'WARN' if any(self.rejected.values()) else 'OK'
+        now = time.monotonic()
+        recent = {k: v for k, (v, t) in self.problems.items() if now - t <= self.warn_hold_s}
+        worst = 'WARN' if recent else 'OK'
         statuses.append(status('tvc_controller: inputs', worst,
-                               '; '.join(f'{k}: {v}' for k, v in self.problems.items())
+                               '; '.join(f'{k}: {v}' for k, v in recent.items())
                                or 'all inputs valid', values={
                                    **{f'rejected_{k}': v for k, v in self.rejected.items()},
                                    'steps': self.steps, 'held_periods': self.held,

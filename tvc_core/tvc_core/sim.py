@@ -116,7 +116,8 @@ class ChannelLoop:
         return self.sample
 
     def advance(self, command_nm: float, time_s: float | None = None) -> float:
-        """Queue ``command_nm``, integrate one sample with the command due now; return it.
+        """Queue ``command_nm``, integrate one sample with the command due now; return the
+        torque the drive produced from it (saturated; zero for a non-finite command).
 
         The disturbance is evaluated at mid-interval of the plant's own time, or of
         ``time_s`` (the scenario time of this sample) when the caller keeps another clock.
@@ -133,7 +134,7 @@ class ChannelLoop:
         self.disturbance_nm = w
         self.plant.step(applied, w)
         self.k += 1
-        return applied
+        return self.plant.last_torque_nm      # what the drive produced (saturated)
 
 
 @dataclass

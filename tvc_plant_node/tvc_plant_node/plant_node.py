@@ -58,8 +58,8 @@ def _desc(text: str, read_only: bool = True, **kw) -> ParameterDescriptor:
 class PlantNode(Node):
     """Both channels' plant, sensors and drive watchdog."""
 
-    def __init__(self, defaults: dict[str, ChannelConfig] | None = None) -> None:
-        super().__init__('tvc_plant')
+    def __init__(self, defaults: dict[str, ChannelConfig] | None = None, **node_kwargs) -> None:
+        super().__init__('tvc_plant', **node_kwargs)
         self.done = Future()
         base = defaults or scenario('robust').channels
         self.rate_hz = self.declare_parameter(
@@ -347,9 +347,14 @@ class PlantNode(Node):
                 'applied_torque_nm': f'{loop.plant.last_torque_nm:.4f}',
                 'stop_hits': loop.plant.stop_hits, 'saturated_commands': self.saturations[c],
                 'steps': self.k}))
-        statuses.append(status('tvc_plant: drive', 'ERROR' if self.watchdog_tripped else
-                               ('WARN' if self.rejected else 'OK'),
-                               self.last_problem or 'ok', values={
+        if self.watchdog_tripped:
+            drive_level = 'ERROR'
+            drive_text = (f'drive watchdog: no torque command for {self.command_timeout_s:g} s, '
+                          'torque disabled')
+        else:
+            drive_level = 'WARN' if self.rejected or any(self.saturations) else 'OK'
+            drive_text = self.last_problem or 'ok'
+        statuses.append(status('tvc_plant: drive', drive_level, drive_text, values={
                                    'watchdog_trips': self.watchdog_trips,
                                    'rejected_commands': self.rejected,
                                    'clock_mode': self.clock_mode,

@@ -72,14 +72,19 @@ def _index(names: Sequence[str], wanted: Sequence[str], what: str) -> list[int]:
 
 
 def parse_joint_positions(msg: JointState, wanted: Sequence[str], what: str,
-                          with_velocity: bool = False) -> tuple[int, list, list]:
-    """(stamp ns, positions, velocities or NaNs) of ``wanted`` joints, validated."""
+                          with_velocity: bool = False, allow_nonfinite: bool = False
+                          ) -> tuple[int, list, list]:
+    """(stamp ns, positions, velocities or NaNs) of ``wanted`` joints, validated.
+
+    Non-finite positions raise MessageError unless ``allow_nonfinite`` (the controller passes
+    them on, so its sensor supervision faults the channel at once).
+    """
     names = list(msg.name)
     if len(msg.position) != len(names):
         raise MessageError(f'{what}: {len(names)} names but {len(msg.position)} positions')
     idx = _index(names, wanted, what)
     pos = [float(msg.position[i]) for i in idx]
-    if not all(math.isfinite(v) for v in pos):
+    if not allow_nonfinite and not all(math.isfinite(v) for v in pos):
         raise MessageError(f'{what}: non-finite position {pos}')
     vel = [math.nan] * len(idx)
     if with_velocity and len(msg.velocity):

@@ -1,0 +1,354 @@
+"""Fault injection into the controller and plant nodes, in this process (issue #4).
+
+A small rig publishes what a drive and an autopilot would -- sensor samples at 1 kHz on the
+wall clock, references at 100 Hz -- into a real ControllerNode (or PlantNode), spins it, and
+injects faults: silence, NaN, an encoder jump, a frozen transducer, a disagreement, bad
+references, bad parameters. Each test asserts the outcome: the safe state (zero torque), how
+fast it comes, the ERROR/WARN on /diagnostics and the way back.
+"""
+
+import math
+import subprocess
+import sys
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray
+import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rclpy.qos import qos_profile_sensor_data
+from sensor_msgs.msg import JointState
+from std_srvs.srv import SetBool
+from trajectory_msgs.msg import JointTrajectory
+
+from tvc_core.interface import motor_joint, nozzle_joint
+from tvc_core.model import Derived
+from tvc_core.params import ActuatorParams
+from tvc_ros.messages import reference_message, stamp_ns, time_msg
+from tvc_ros.qos import topic_profile
+
+RATIO = Derived.of(ActuatorParams()).ratio
+MOTORS = [motor_joint('pitch'), motor_joint('yaw')]
+NOZZLES = [nozzle_joint('pitch'), nozzle_joint('yaw')]
+
+
+@pytest.fixture(scope='module')
+def ctx():
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    yield context
+    rclpy.shutdown(context=context)
+
+
+class Rig:
+    """A drive and an autopilot around one node, spun in this thread."""
+
+    def __init__(self, ctx, node):
+        self.ctx, self.node = ctx, node
+        self.io = rclpy.create_node(f'fault_rig_{id(self)}', context=ctx)
+        self.pub_motor = self.io.create_publisher(JointState, '/tvc/motor/joint_states',
+                                                  qos_profile_sensor_data)
+        self.pub_nozzle = self.io.create_publisher(JointState, '/tvc/nozzle/joint_states',
+                                                   qos_profile_sensor_data)
+        self.pub_ref = self.io.create_publisher(JointTrajectory, '/tvc/reference',
+                                                topic_profile('/tvc/reference'))
+        self.pub_cmd = self.io.create_publisher(JointState, '/tvc/motor/torque_command',
+                                                topic_profile('/tvc/motor/torque_command'))
+        self.commands = []          # (monotonic arrival, stamp ns, efforts)
+        self.loads = []
+        self.diags = []
+        self.io.create_subscription(JointState, '/tvc/motor/torque_command', lambda m:
+                                    self.commands.append((time.monotonic(),
+                                                          stamp_ns(m.header.stamp),
+                                                          list(m.effort))),
+                                    topic_profile('/tvc/motor/torque_command'))
+        self.io.create_subscription(JointState, '/tvc/sim/loads', lambda m: self.loads.append(
+            (time.monotonic(), dict(zip(m.name, m.position)))),
+            topic_profile('/tvc/sim/loads'))
+        self.io.create_subscription(DiagnosticArray, '/diagnostics', lambda m: self.diags.append(
+            (time.monotonic(), {s.name: (s.level, s.message, {v.key: v.value for v in s.values})
+                                for s in m.status})), topic_profile('/diagnostics'))
+        self.arm_client = self.io.create_client(SetBool, '/tvc_controller/arm')
+        self.ex = SingleThreadedExecutor(context=ctx)
+        self.ex.add_node(node)
+        self.ex.add_node(self.io)
+        self.k = 0
+        self.noise = 0
+
+    def close(self):
+        self.ex.shutdown()
+        self.io.destroy_node()
+        self.node.destroy_node()
+
+    def spin(self, seconds):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.ex.spin_once(timeout_sec=0.001)
+
+    def sample(self, motor=0.0, nozzle=None, noise=True):
+        """Publish one consistent pair of sensor samples (the nozzle follows the motor)."""
+        self.k += 1
+        ns = time.time_ns()
+        jitter = 1e-6 * ((self.k * 7919) % 5 - 2) if noise else 0.0   # a live transducer moves
+        noz = RATIO * motor + jitter if nozzle is None else nozzle
+        for pub, names, value in ((self.pub_motor, MOTORS, motor), (self.pub_nozzle, NOZZLES,
+                                                                    noz)):
+            m = JointState()
+            m.header.stamp = time_msg(ns)
+            m.name = names
+            m.position = [value, value]
+            pub.publish(m)
+
+    def reference(self, angle=0.0, rate=0.0, names=NOZZLES, n=None):
+        msg = reference_message(time.time_ns(), names, [angle] * len(names), [rate] * len(names),
+                                [0.0] * len(names))
+        if n is not None:
+            msg.points[0].positions = [angle] * n
+        self.pub_ref.publish(msg)
+
+    def run(self, seconds, ref=0.0, **sample):
+        """Samples at 1 kHz and a reference (angle ``ref``) every 10 ms, spinning between."""
+        end = time.monotonic() + seconds
+        nxt = time.monotonic()
+        while time.monotonic() < end:
+            now = time.monotonic()
+            if now >= nxt:
+                self.sample(**sample)
+                if self.k % 10 == 0:
+                    self.reference(ref)
+                nxt += 0.001
+            self.ex.spin_once(timeout_sec=max(0.0, min(0.0005, nxt - time.monotonic())))
+
+    def channel(self, name='pitch'):
+        return self.node.channels[0 if name == 'pitch' else 1]
+
+    def last_status(self, name):
+        for _, statuses in reversed(self.diags):
+            if name in statuses:
+                return statuses[name]
+        return None
+
+    def arm(self, on=True):
+        assert self.arm_client.wait_for_service(timeout_sec=2.0)
+        fut = self.arm_client.call_async(SetBool.Request(data=on))
+        end = time.monotonic() + 3.0
+        while not fut.done() and time.monotonic() < end:
+            self.run(0.01)
+        return fut.result()
+
+
+def controller(ctx, **params):
+    from tvc_controller_node.controller_node import ControllerNode
+    overrides = [Parameter('auto_arm', value=True)] + [Parameter(k, value=v)
+                                                       for k, v in params.items()]
+    return Rig(ctx, ControllerNode(context=ctx, parameter_overrides=overrides))
+
+
+@pytest.fixture
+def armed(ctx):
+    rig = controller(ctx)
+    rig.run(0.3)
+    assert rig.channel('pitch').state == 'armed', rig.channel('pitch').reason
+    yield rig
+    rig.close()
+
+
+def torques_after(rig, t0):
+    return [(t, e) for t, _, e in rig.commands if t >= t0]
+
+
+def test_starts_disarmed_and_arms_on_fresh_samples_with_a_reference(ctx):
+    rig = controller(ctx)
+    try:
+        rig.spin(0.2)
+        assert rig.channel().state == 'disarmed'
+        for _ in range(30):                 # samples but no reference yet: stays disarmed
+            rig.sample()
+            rig.spin(0.001)
+        assert rig.channel().state == 'disarmed'
+        assert all(e == [0.0, 0.0] for _, _, e in rig.commands)
+        rig.run(0.2)                        # now with references
+        assert rig.channel().state == 'armed'
+    finally:
+        rig.close()
+
+
+def test_without_auto_arm_only_the_service_arms(ctx):
+    from tvc_controller_node.controller_node import ControllerNode
+    rig = Rig(ctx, ControllerNode(context=ctx))
+    try:
+        rig.run(0.3)
+        assert rig.channel().state == 'disarmed'
+        assert rig.arm(True).success
+        assert rig.channel().state == 'armed'
+        assert rig.arm(False).success
+        rig.run(0.05)
+        assert rig.channel().state == 'disarmed'
+        assert all(e == [0.0, 0.0] for t, _, e in rig.commands[-10:])
+    finally:
+        rig.close()
+
+
+def test_silent_sensors_give_zero_torque_within_the_timeout(armed):
+    rig = armed
+    rig.run(0.2, ref=0.02)                  # a 0.02 rad error: the law commands torque
+    assert any(abs(e[0]) > 1e-3 for _, _, e in rig.commands[-20:])
+    t_last = time.monotonic()
+    rig.spin(0.2)                           # the drive goes quiet
+    zero = [t for t, e in torques_after(rig, t_last) if e == [0.0, 0.0]]
+    assert zero, 'no zero-torque command after the sensors stopped'
+    timeout = 20e-3                         # supervisor.sensor_timeout_periods x 1 ms
+    assert zero[0] - t_last < timeout + 0.015
+    assert all(e == [0.0, 0.0] for t, e in torques_after(rig, zero[0]))
+    assert rig.channel().state == 'fault' and 'stale' in rig.channel().reason
+    rig.spin(0.6)
+    level, text, values = rig.last_status('tvc_controller: pitch')
+    assert level == b'\x02' and 'stale' in text
+    # a fresh, consistent stream clears the fault, but only an explicit arm drives again
+    rig.run(0.3, ref=0.02)
+    assert rig.channel().state == 'disarmed'
+    assert all(e == [0.0, 0.0] for t, _, e in rig.commands[-20:])
+    assert rig.arm(True).success
+    rig.run(0.05, ref=0.02)
+    assert rig.channel().state == 'armed'
+    assert any(abs(e[0]) > 1e-3 for _, _, e in rig.commands[-10:])
+
+
+@pytest.mark.parametrize('fault, expect', [
+    (dict(motor=math.nan), 'non-finite'),
+    (dict(nozzle=math.inf), 'non-finite'),
+    (dict(motor=1e4), 'encoder jump'),
+    (dict(motor=0.0, nozzle=0.01), 'disagree'),
+])
+def test_bad_samples_fault_at_once(armed, fault, expect):
+    rig = armed
+    t0 = time.monotonic()
+    rig.sample(**fault)
+    rig.spin(0.01)
+    assert rig.channel().state == 'fault', rig.channel().reason
+    assert expect in rig.channel().reason
+    zero = [t for t, e in torques_after(rig, t0) if e[0] == 0.0]
+    assert zero and zero[0] - t0 < 0.005     # within a few periods of the bad sample
+    rig.run(0.05)
+    assert rig.channel().state in ('fault', 'disarmed')
+    assert all(e[0] == 0.0 for _, _, e in rig.commands[-20:])
+
+
+def test_frozen_transducer_faults(armed):
+    rig = armed
+    rig.run(0.1, noise=False)               # identical transducer readings, 100 in a row
+    assert rig.channel().state == 'fault'
+    assert 'frozen' in rig.channel().reason
+
+
+@pytest.mark.parametrize('inject, why', [
+    (lambda r: r.reference(math.nan), 'non-finite'),
+    (lambda r: r.reference(1.0), 'clamped'),
+    (lambda r: r.reference(0.01, rate=50.0), 'rate'),
+    (lambda r: r.reference(0.0, names=['roll_nozzle_joint', NOZZLES[1]]), 'missing'),
+    (lambda r: r.reference(0.0, n=1), 'positions'),
+])
+def test_bad_references_are_refused_or_clamped_with_a_warning(armed, inject, why):
+    rig = armed
+    inject(rig)
+    rig.run(0.7)
+    cc = rig.channel()
+    assert cc.state == 'armed'
+    assert abs(cc.reference.angle_rad) <= cc.limit_rad
+    assert all(math.isfinite(v) for _, _, e in rig.commands for v in e)
+    level, text, values = rig.last_status('tvc_controller: inputs')
+    assert level == b'\x01' and why in text, text
+
+
+def test_invalid_parameter_set_is_refused_and_nothing_changes(armed):
+    rig = armed
+    node = rig.node
+    before = rig.channel().ctrl.g
+    res = node.set_parameters([Parameter('pitch.smc.eta', value=-5.0)])[0]
+    assert not res.successful and 'pitch.smc.eta' in res.reason
+    res = node.set_parameters([Parameter('pitch.smc.k', value='fast')])[0]
+    assert not res.successful
+    res = node.set_parameters([Parameter('pitch.smc.fuzzy_sets', value=7)])[0]
+    assert not res.successful and 'read-only' in res.reason.lower() or 'read' in res.reason
+    assert rig.channel().ctrl.g is before
+    res = node.set_parameters([Parameter('pitch.smc.eta', value=100.0)])[0]
+    assert res.successful
+    assert rig.channel().ctrl.g.eta == 100.0
+    assert rig.channel().state == 'armed'
+
+
+@pytest.mark.parametrize('arg, name', [
+    ('pitch.smc.eta:=-5.0', 'pitch.smc.eta'),
+    ('yaw.actuator.nozzle_limit_rad:=2.0', 'yaw.actuator.nozzle_limit_rad'),
+    ('pitch.smc.k:=fast', 'pitch.smc.k'),
+    ('controller:=lqr', 'controller'),
+])
+def test_invalid_parameter_at_start_refuses_to_start(arg, name):
+    proc = subprocess.run([sys.executable, '-m', 'tvc_controller_node.controller_node',
+                           '--ros-args', '-p', arg], capture_output=True, text=True,
+                          timeout=60)
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    out = proc.stdout + proc.stderr
+    assert name in out and 'Traceback' not in out
+
+
+# ---- the plant's drive ------------------------------------------------------------------------
+def plant(ctx, **params):
+    from tvc_plant_node.plant_node import PlantNode
+    return Rig(ctx, PlantNode(context=ctx, parameter_overrides=[
+        Parameter(k, value=v) for k, v in params.items()]))
+
+
+def command(rig, efforts):
+    m = JointState()
+    m.header.stamp = time_msg(time.time_ns())
+    m.name = MOTORS
+    m.effort = efforts
+    rig.pub_cmd.publish(m)
+
+
+def test_drive_watchdog_disables_torque(ctx):
+    rig = plant(ctx, command_timeout_s=0.05)
+    try:
+        end = time.monotonic() + 0.3
+        while time.monotonic() < end:
+            command(rig, [0.2, -0.2])
+            rig.spin(0.002)
+        applied = [v['pitch/applied_torque_nm'] for _, v in rig.loads[-5:]]
+        assert applied and all(a == pytest.approx(0.2) for a in applied)
+        t_last = time.monotonic()
+        rig.spin(0.3)
+        zero = [t for t, v in rig.loads if t > t_last and v['pitch/applied_torque_nm'] == 0.0]
+        assert zero and zero[0] - t_last < 0.05 + 0.01
+        assert all(v['pitch/applied_torque_nm'] == 0.0 for t, v in rig.loads if t > zero[0])
+        rig.spin(0.6)
+        level, text, _ = rig.last_status('tvc_plant: drive')
+        assert level == b'\x02' and 'watchdog' in text
+    finally:
+        rig.close()
+
+
+def test_drive_saturates_and_flags_and_drops_non_finite_commands(ctx):
+    rig = plant(ctx)
+    try:
+        end = time.monotonic() + 0.2
+        while time.monotonic() < end:
+            command(rig, [5.0, -5.0])
+            rig.spin(0.002)
+        assert rig.loads[-1][1]['pitch/applied_torque_nm'] == pytest.approx(1.5)
+        assert rig.loads[-1][1]['yaw/applied_torque_nm'] == pytest.approx(-1.5)
+        command(rig, [math.nan, 0.1])
+        rig.spin(0.02)
+        assert rig.node.rejected >= 1
+        end = time.monotonic() + 0.6           # keep the drive fed while diagnostics come
+        while time.monotonic() < end:
+            command(rig, [5.0, -5.0])
+            rig.spin(0.002)
+        level, text, values = rig.last_status('tvc_plant: pitch')
+        assert level in (b'\x01', b'\x02') and ('saturated' in text or 'stop' in text)
+        assert int(values['saturated_commands']) > 0
+        for _, v in rig.loads:
+            assert abs(v['pitch/applied_torque_nm']) <= 1.5
+    finally:
+        rig.close()
