@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import ctypes
 import json
+import math
 import os
 import signal
 import subprocess
@@ -72,6 +73,7 @@ class Bringup:
         self.env.setdefault('FASTRTPS_DEFAULT_PROFILES_FILE', FASTDDS_PROFILE)
         self.env['PYTHONUNBUFFERED'] = '1'
         self.procs: dict[str, subprocess.Popen] = {}
+        self.pids: dict[str, list[int]] = {}
         self.logs = {}
         for sub in ('params', 'logs', 'stats'):
             os.makedirs(os.path.join(run_dir, sub), exist_ok=True)
@@ -84,14 +86,29 @@ class Bringup:
         pfile = self.path('params', f'{node}.yaml')
         with open(pfile, 'w', encoding='utf-8') as f:
             yaml.safe_dump(params, f, sort_keys=False)
-        log = open(self.path('logs', f'{node}.log'), 'w', encoding='utf-8')
+        name = f'{node}.log'
+        n = 1
+        while os.path.exists(self.path('logs', name)):      # a restarted node: a new log
+            n += 1
+            name = f'{node}.{n}.log'
+        log = open(self.path('logs', name), 'w', encoding='utf-8')
         self.logs[node] = log
         proc = subprocess.Popen([sys.executable, '-m', module, '--ros-args', '--params-file',
                                  pfile], stdout=log, stderr=subprocess.STDOUT,
                                 env={**self.env, **(env or {})},
                                 start_new_session=True, preexec_fn=_parent_death_signal)
         self.procs[node] = proc
+        self.pids.setdefault(node, []).append(proc.pid)
+        with open(self.path('pids.json'), 'w', encoding='utf-8') as f:
+            json.dump(self.pids, f)
         return proc
+
+    def kill(self, node: str) -> None:
+        """SIGKILL, as a crash would: no clean-up in the node."""
+        p = self.procs.get(node)
+        if p is not None and p.poll() is None:
+            p.kill()
+            p.wait()
 
     def alive(self, node: str) -> bool:
         p = self.procs.get(node)
@@ -164,12 +181,39 @@ def verb_hil(subparsers) -> None:
     p.add_argument('--rt-priority', type=int, default=50, metavar='P',
                    help='realtime: SCHED_FIFO priority of the plant and controller (0 = the '
                    'normal time-sharing scheduler); default 50')
+    p.add_argument('--fault', action='append', default=[], metavar='KIND@T',
+                   help='realtime: inject a fault at scenario time T [s]; KIND is one of '
+                   + ', '.join(FAULTS) + ' (repeatable, e.g. --fault kill-controller@8 '
+                   '--fault restart-controller@9)')
     p.add_argument('--json', action='store_true', help='print exactly one JSON object')
     p.set_defaults(func=run_hil)
 
 
+FAULTS = ('kill-controller', 'restart-controller', 'kill-recorder', 'kill-plant',
+          'stop-autopilot')
+
+
+def parse_faults(specs: list[str]) -> list[tuple[float, str]]:
+    from tvc_core.cli import UserError
+    out = []
+    for spec in specs:
+        kind, _, when = spec.partition('@')
+        try:
+            t = float(when)
+        except ValueError:
+            t = math.nan
+        if kind not in FAULTS or not math.isfinite(t) or t < 0.0:
+            raise UserError(f'--fault {spec!r}: expected KIND@T with KIND one of '
+                            f'{", ".join(FAULTS)} and T >= 0 seconds')
+        out.append((t, kind))
+    return sorted(out)
+
+
 def run_hil(args) -> int:
     from tvc_core.cli import print_report, run_report, UserError
+    faults = parse_faults(args.fault)
+    if faults and args.clock != 'realtime':
+        raise UserError('--fault needs --clock realtime (lockstep time is the plant\'s)')
     sc = scenario(args.scenario, args.sensors)
     channels = sc.channels
     duration = sc.duration_s if args.duration is None else args.duration
@@ -234,11 +278,32 @@ def run_hil(args) -> int:
                 raise UserError(f'the plant failed: {b.log_tail("tvc_plant")}')
         else:
             end_ns = epoch_ns + int((duration + 0.3) * 1e9)
+            down = set()                      # nodes a --fault took down on purpose
+            controller_params = node_parameters('tvc_controller', channels, {
+                **common, 'controller': args.controller, 'auto_arm': True,
+                'stats_file': stats['tvc_controller']})
+            pending = list(faults)
             while time.time_ns() < end_ns and stopping['signal'] is None:
+                now_s = (time.time_ns() - epoch_ns) * 1e-9
+                while pending and pending[0][0] <= now_s:
+                    t, kind = pending.pop(0)
+                    verb, _, node = kind.partition('-')
+                    name = {'controller': 'tvc_controller', 'recorder': 'tvc_recorder',
+                            'plant': 'tvc_plant', 'autopilot': 'tvc_autopilot'}[node]
+                    if verb == 'kill':
+                        b.kill(name)
+                        down.add(name)
+                    elif verb == 'stop':
+                        b.stop(name)
+                        down.add(name)
+                    else:                     # restart (only the controller)
+                        b.start(name, controller_params, rt)
+                        down.discard(name)
+                    notes.append(f'fault injected: {kind} at t = {now_s:.3f} s')
                 for n in NODES:
-                    if not b.alive(n):
+                    if n not in down and not b.alive(n):
                         raise UserError(f'{n} exited early: {b.log_tail(n)}')
-                time.sleep(0.05)
+                time.sleep(0.01)
     finally:
         codes = b.stop_all()
         for s, h in old.items():

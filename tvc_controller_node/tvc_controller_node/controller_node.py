@@ -287,9 +287,11 @@ class ControllerNode(Node):
         ages = [time.monotonic() - self.arrival[w] if self.arrival[w] is not None else None
                 for w in ('motor', 'nozzle')]
         if any(a is None or a > timeout_s for a in ages):
-            seen = [a for a in ages if a is not None]
+            # silence is a fault once both sensors have spoken; before that (start-up,
+            # discovery) an unarmed channel just waits
+            started = all(a is not None for a in ages)
             for cc in self.channels:
-                if seen or cc.state == ARMED:
+                if started or cc.state == ARMED:
                     what = ', '.join(f'{w} {"never" if a is None else f"{a * 1e3:.1f} ms ago"}'
                                      for w, a in zip(('motor', 'nozzle'), ages))
                     cc.fault(f'sensor samples stale (last new: {what})', now_ns * 1e-9)

@@ -1,0 +1,134 @@
+"""Killed and interrupted processes of a HIL run (issue #4).
+
+* ``kill -9`` of the controller mid-run: the drive's watchdog takes the torque away within its
+  timeout, the nozzle stays inside its limit, and a restarted controller resumes tracking.
+* SIGINT to ``tvc hil``: every child process ends and the bag is closed; SIGKILL of ``tvc hil``
+  itself: the children get SIGTERM from the kernel (parent-death signal) and close the bag too.
+"""
+
+import json
+import math
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+from tvc_core.bag import BagReader
+from tvc_core.runbag import read_run
+
+
+def tvc_hil(out, *extra):
+    return [sys.executable, '-m', 'tvc_core.cli', 'hil', '--scenario', 'robust', '--clock',
+            'realtime', '--out', str(out), '--json', *extra]
+
+
+def alive(pid):
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    try:                                   # a zombie is not alive either
+        with open(f'/proc/{pid}/stat') as f:
+            return f.read().split()[2] != 'Z'
+    except OSError:
+        return False
+
+
+def test_killed_controller_leaves_the_plant_safe_and_a_restart_resumes(tmp_path):
+    out = tmp_path / 'run'
+    proc = subprocess.run(tvc_hil(out, '--duration', '10', '--fault', 'kill-controller@4',
+                                  '--fault', 'restart-controller@5'),
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    report = json.loads(proc.stdout)
+    assert any('kill-controller' in w for w in report['warnings'])
+    run = read_run(str(out))
+    epoch = 0.0
+    for ch in ('pitch', 'yaw'):
+        r = run.channels[ch]
+        t = r.t - epoch
+        cmd_ok = np.isfinite(r.command_nm)
+        # the last command before the kill, and the first after the restart
+        before = t[cmd_ok & (t < 4.5)]
+        after = t[cmd_ok & (t > 4.5)]
+        assert before.size and after.size
+        t_last, t_back = before.max(), after.min()
+        assert 3.9 < t_last < 4.2 and 5.0 < t_back < 7.0
+        # the drive disables the torque within its 50 ms watchdog (plus a period)
+        idle = (t > t_last) & (t < t_back)
+        zero = t[idle & (r.applied_nm == 0.0)]
+        assert zero.size and zero.min() - t_last <= 0.05 + 0.002, zero.min() - t_last
+        assert np.all(r.applied_nm[idle & (t >= zero.min())] == 0.0)
+        # the nozzle never passes its limit, and tracking comes back after the restart
+        assert np.max(np.abs(r.state[:, 2])) <= r.nozzle_limit_rad
+        late = t > t_back + 1.5
+        err = np.degrees(np.abs(r.ref[late, 0] - r.state[late, 2]))
+        assert late.any() and np.max(err) < 0.1, np.max(err)
+    logs = sorted(p.name for p in (out / 'logs').glob('tvc_controller*.log'))
+    assert logs == ['tvc_controller.2.log', 'tvc_controller.log']
+    pids = json.loads((out / 'pids.json').read_text())
+    assert len(pids['tvc_controller']) == 2
+    assert not any(alive(p) for ps in pids.values() for p in ps)
+
+
+def _wait_for_pids(out, timeout=30.0):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        f = out / 'pids.json'
+        if f.exists():
+            pids = json.loads(f.read_text())
+            if {'tvc_plant', 'tvc_controller', 'tvc_autopilot', 'tvc_recorder'} <= set(pids):
+                return pids
+        time.sleep(0.1)
+    raise AssertionError('the bring-up did not start its nodes')
+
+
+def test_sigint_to_tvc_hil_ends_every_process_and_closes_the_bag(tmp_path):
+    out = tmp_path / 'run'
+    proc = subprocess.Popen(tvc_hil(out, '--duration', '20'), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    pids = _wait_for_pids(out)
+    time.sleep(5.0)
+    proc.send_signal(signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130, stderr[-2000:]
+    assert not any(alive(p) for ps in pids.values() for p in ps)
+    reader = BagReader(str(out), strict=True)          # closed properly: summary, metadata
+    assert not reader.truncated
+    assert reader.metadata['message_count'] > 1000
+    report = json.loads(stdout)
+    assert any('interrupted' in w for w in report['warnings'])
+
+
+def test_sigkill_of_tvc_hil_leaves_no_orphan(tmp_path):
+    out = tmp_path / 'run'
+    proc = subprocess.Popen(tvc_hil(out, '--duration', '20'), stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    pids = _wait_for_pids(out)
+    time.sleep(4.0)
+    proc.kill()
+    proc.wait()
+    end = time.monotonic() + 20.0
+    while time.monotonic() < end and any(alive(p) for ps in pids.values() for p in ps):
+        time.sleep(0.1)
+    assert not any(alive(p) for ps in pids.values() for p in ps)
+    reader = BagReader(str(out))                        # the recorder closed it on SIGTERM
+    assert not reader.truncated and reader.metadata is not None
+    assert math.isfinite(reader.metadata['message_count'])
+
+
+def test_killed_recorder_leaves_a_bag_that_reports(tmp_path):
+    out = tmp_path / 'run'
+    proc = subprocess.run(tvc_hil(out, '--duration', '6', '--fault', 'kill-recorder@3'),
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    report = json.loads(proc.stdout)
+    assert any('cut short' in w for w in report['warnings']), report['warnings']
+    assert report['samples'] > 1000
+    reader = BagReader(str(out))
+    assert reader.truncated
+    assert not Path(out, 'metadata.yaml').exists()
