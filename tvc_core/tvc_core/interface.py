@@ -9,7 +9,7 @@ A real drive replaces the plant node by publishing the two sensor topics and sub
 torque command; nothing else changes. The ``/tvc/sim/...`` topics exist only in simulation.
 
 Named values: the controller's internals and the simulation's loads are published as
-sensor_msgs/JointState whose ``name`` holds ``<channel>/<quantity>`` and ``position`` the value,
+sensor_msgs/JointState whose ``name`` holds ``{channel}/{quantity}`` and ``position`` the value,
 so PlotJuggler lists each quantity by name and Foxglove plots ``position[i]``.
 """
 
@@ -83,22 +83,22 @@ TOPICS = (
     TopicSpec('/tvc/motor/joint_states', 'sensor_msgs/msg/JointState', 'plant or drive',
               SENSOR_DATA, 'sensor rate (1 kHz)',
               'position rad (encoder count x 2 pi / counts per turn)',
-              'motor encoder angle per channel; joints <ch>_motor_joint; velocity only from '
+              'motor encoder angle per channel; joints {ch}_motor_joint; velocity only from '
               'ideal sensors'),
     TopicSpec('/tvc/nozzle/joint_states', 'sensor_msgs/msg/JointState', 'plant or drive',
               SENSOR_DATA, 'sensor rate (1 kHz)', 'position rad',
-              'nozzle angle transducer per channel; joints <ch>_nozzle_joint'),
+              'nozzle angle transducer per channel; joints {ch}_nozzle_joint'),
     TopicSpec('/tvc/motor/torque_command', 'sensor_msgs/msg/JointState', 'controller',
               RELIABLE, 'controller rate (1 kHz)', 'effort N m (motor torque)',
               'torque set-point per motor joint; header.stamp = stamp of the sensor sample it '
               'was computed from'),
     TopicSpec('/tvc/reference', 'trajectory_msgs/msg/JointTrajectory', 'autopilot', RELIABLE,
               'autopilot rate (100 Hz)', 'positions rad, velocities rad/s, accelerations rad/s^2',
-              'nozzle angle reference, one point per message, joints <ch>_nozzle_joint; '
+              'nozzle angle reference, one point per message, joints {ch}_nozzle_joint; '
               'header.stamp = time the point is valid at'),
     TopicSpec('/tvc/controller/state', 'sensor_msgs/msg/JointState', 'controller', RELIABLE,
               'controller rate (1 kHz)', 'SI, unit in each name',
-              'named values: <ch>/error_rad, sliding_variable_m_s, friction_estimate_nm, '
+              'named values: {ch}/error_rad, sliding_variable_m_s, friction_estimate_nm, '
               'gamma1_nm, estimates, rho_i_j (fuzzy consequents)'),
     TopicSpec('/tvc/sim/joint_states', 'sensor_msgs/msg/JointState', 'plant (sim only)',
               RELIABLE, 'plant rate (1 kHz)', 'rad, rad/s, N m',
@@ -106,10 +106,10 @@ TOPICS = (
               'transmitted shaft torque D(Tl)', sim_only=True),
     TopicSpec('/tvc/sim/loads', 'sensor_msgs/msg/JointState', 'plant (sim only)', RELIABLE,
               'plant rate (1 kHz)', 'N m',
-              'named values: <ch>/applied_torque_nm, transmitted_torque_nm, friction_nm, '
+              'named values: {ch}/applied_torque_nm, transmitted_torque_nm, friction_nm, '
               'disturbance_nm, at_stop', sim_only=True),
     TopicSpec('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', 'every node', RELIABLE,
-              '2 Hz and on every change', 'REP-107 levels',
+              '2 Hz', 'REP-107 levels',
               'health of each node and channel'),
     TopicSpec('/clock', 'rosgraph_msgs/msg/Clock', 'plant (lockstep only)', RELIABLE,
               'every plant step', 's', 'simulation time in lockstep mode', sim_only=True),
