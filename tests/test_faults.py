@@ -154,6 +154,11 @@ def armed(ctx):
     rig.close()
 
 
+def measured(fault, **values):
+    """Print a measurement for the README's fault table (visible with pytest -s)."""
+    print(f'\nMEASURED {fault}: ' + ', '.join(f'{k} {v}' for k, v in values.items()))
+
+
 def torques_after(rig, t0):
     return [(t, e) for t, _, e in rig.commands if t >= t0]
 
@@ -199,6 +204,7 @@ def test_silent_sensors_give_zero_torque_within_the_timeout(armed):
     zero = [t for t, e in torques_after(rig, t_last) if e == [0.0, 0.0]]
     assert zero, 'no zero-torque command after the sensors stopped'
     timeout = 20e-3                         # supervisor.sensor_timeout_periods x 1 ms
+    measured('sensors silent', time_to_zero_torque_ms=round((zero[0] - t_last) * 1e3, 1))
     assert zero[0] - t_last < timeout + 0.015
     assert all(e == [0.0, 0.0] for t, e in torques_after(rig, zero[0]))
     assert rig.channel().state == 'fault' and 'stale' in rig.channel().reason
@@ -229,7 +235,10 @@ def test_bad_samples_fault_at_once(armed, fault, expect):
     assert rig.channel().state == 'fault', rig.channel().reason
     assert expect in rig.channel().reason
     zero = [t for t, e in torques_after(rig, t0) if e[0] == 0.0]
-    assert zero and zero[0] - t0 < 0.005     # within a few periods of the bad sample
+    assert zero
+    measured(f'bad sample {fault}', time_to_zero_torque_ms=round((zero[0] - t0) * 1e3, 2),
+             reason=rig.channel().reason)
+    assert zero[0] - t0 < 0.005     # within a few periods of the bad sample
     rig.run(0.05)
     assert rig.channel().state in ('fault', 'disarmed')
     assert all(e[0] == 0.0 for _, _, e in rig.commands[-20:])
@@ -320,7 +329,10 @@ def test_drive_watchdog_disables_torque(ctx):
         t_last = time.monotonic()
         rig.spin(0.3)
         zero = [t for t, v in rig.loads if t > t_last and v['pitch/applied_torque_nm'] == 0.0]
-        assert zero and zero[0] - t_last < 0.05 + 0.01
+        assert zero
+        measured('no command at the drive', time_to_zero_torque_ms=round(
+            (zero[0] - t_last) * 1e3, 1))
+        assert zero[0] - t_last < 0.05 + 0.01
         assert all(v['pitch/applied_torque_nm'] == 0.0 for t, v in rig.loads if t > zero[0])
         rig.spin(0.6)
         level, text, _ = rig.last_status('tvc_plant: drive')

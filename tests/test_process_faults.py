@@ -61,7 +61,12 @@ def test_killed_controller_leaves_the_plant_safe_and_a_restart_resumes(tmp_path)
         # the drive disables the torque within its 50 ms watchdog (plus a period)
         idle = (t > t_last) & (t < t_back)
         zero = t[idle & (r.applied_nm == 0.0)]
-        assert zero.size and zero.min() - t_last <= 0.05 + 0.002, zero.min() - t_last
+        assert zero.size
+        print(f'\nMEASURED kill -9 controller ({ch}): zero torque {1e3 * (zero.min() - t_last):.1f}'
+              f' ms after the last command; restarted controller commands after '
+              f'{t_back - t_last:.3f} s; max |nozzle| '
+              f'{np.degrees(np.max(np.abs(r.state[:, 2]))):.2f} deg')
+        assert zero.min() - t_last <= 0.05 + 0.002, zero.min() - t_last
         assert np.all(r.applied_nm[idle & (t >= zero.min())] == 0.0)
         # the nozzle never passes its limit, and tracking comes back after the restart
         assert np.max(np.abs(r.state[:, 2])) <= r.nozzle_limit_rad

@@ -40,18 +40,67 @@ def _qos(profile_yaml: str):
         first = profiles[0] if profiles else {}
     except (ValueError, yaml.YAMLError, IndexError, TypeError, KeyError):
         first = {}
+    if not isinstance(first, dict):           # a damaged profile string: the defaults
+        first = {}
     rel = str(first.get('reliability', 'reliable'))
     dur = str(first.get('durability', 'volatile'))
     reliable = rel not in ('best_effort', '2')
+    try:
+        depth = max(10, int(first.get('depth', 10) or 10))
+    except (TypeError, ValueError):
+        depth = 10
     # a reliable topic keeps everything until acknowledged: a sample the transport drops is
     # repaired from the history (a keep-last history shorter than the heartbeat period would
     # already have let it go)
     return QoSProfile(
         history=HistoryPolicy.KEEP_ALL if reliable else HistoryPolicy.KEEP_LAST,
-        depth=max(10, int(first.get('depth', 10) or 10)),
+        depth=depth,
         reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
         durability=DurabilityPolicy.TRANSIENT_LOCAL if dur in ('transient_local', '1')
         else DurabilityPolicy.VOLATILE)
+
+
+def _message_class(info):
+    """The installed message class of a topic, or the one-line reason it cannot be replayed."""
+    try:
+        pkg, kind, typ = info.type.split('/')
+        return getattr(importlib.import_module(f'{pkg}.{kind}'), typ), None
+    except (ImportError, AttributeError, ValueError, TypeError):
+        return None, f'{info.name}: type {info.type or "(none)"} not installed, not replayed'
+
+
+def _replayable(reader, wanted, explicit):
+    """{topic: message class} of the topics to replay, and warnings about those left out.
+
+    A topic is left out when its type is not installed, it is not serialized as cdr, or the
+    bag's schema of it is unusable (not ros2msg, or does not parse). Left-out topics the user
+    named, or nothing left to replay at all, are an error (BagError, one line).
+    """
+    from tvc_core.bag import BagError
+    if reader.truncated and reader.message_count == 0:
+        raise BagError(f'{reader.path} was cut short before its first complete chunk: no '
+                       'message can be read; nothing to replay')
+    known = {t.name: t for t in reader.topics}
+    classes, notes = {}, []
+    for name in wanted:
+        info = known[name]
+        cls, why = _message_class(info)
+        if cls is not None and info.serialization_format != 'cdr':
+            cls, why = None, (f'{name}: serialized as {info.serialization_format!r}, not cdr, '
+                              'not replayed')
+        if cls is not None:
+            problem = reader.schema_problem(name)
+            if problem:
+                cls, why = None, f'{problem}; {name} not replayed'
+        if cls is None:
+            if explicit:
+                raise BagError(why)
+            notes.append(why)
+        else:
+            classes[name] = cls
+    if wanted and not classes:
+        raise BagError(f'{reader.path}: no topic can be replayed ({notes[0]})')
+    return classes, notes
 
 
 def replay(bag: str, rate: float = 1.0, topics: list[str] | None = None, loop: bool = False,
@@ -67,28 +116,27 @@ def replay(bag: str, rate: float = 1.0, topics: list[str] | None = None, loop: b
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter('always')
         reader = BagReader(bag)
-    for w in caught:
-        log(f'warning: {w.message}')
     known = {t.name: t for t in reader.topics}
     wanted = list(known) if not topics else topics
     missing = [t for t in wanted if t not in known]
     if missing:
         raise UserError(f'topic {missing[0]} is not in the bag (it has: {", ".join(known)})')
+    classes, notes = _replayable(reader, wanted, explicit=bool(topics))
+    for note in [str(w.message) for w in caught] + notes:   # only once no error can come first
+        log(f'warning: {note}')
     ros_environment()
     rclpy.init()
     node = rclpy.create_node('tvc_replay')
     pubs = {}
     published = 0
     try:
-        for name in wanted:
-            info = known[name]
-            pkg, kind, typ = info.type.split('/')
+        for name, cls in classes.items():
             try:
-                cls = getattr(importlib.import_module(f'{pkg}.{kind}'), typ)
-            except (ImportError, AttributeError):
-                log(f'warning: {name}: type {info.type} not installed, not replayed')
-                continue
-            pubs[name] = node.create_publisher(cls, name, _qos(info.offered_qos_profiles))
+                pubs[name] = node.create_publisher(cls, name,
+                                                   _qos(known[name].offered_qos_profiles))
+            except Exception as exc:    # noqa: BLE001 - e.g. a topic name rclpy rejects
+                log(f'warning: {name}: cannot publish ({type(exc).__name__}: {exc}), '
+                    'not replayed')
         clock_pub = None
         if clock:
             from rosgraph_msgs.msg import Clock

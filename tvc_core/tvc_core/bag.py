@@ -84,6 +84,7 @@ listed in :attr:`BagReader.problems` and issued as :class:`BagWarning`.
 from __future__ import annotations
 
 from collections.abc import Iterable, Iterator, Mapping, Sequence
+import contextlib
 import dataclasses
 from dataclasses import dataclass
 import functools
@@ -162,6 +163,13 @@ _TYPE_NAME = re.compile(rf'^({_ROS_NAME})/(?:({_ROS_NAME})/)?({_ROS_NAME})$')
 _DELIMITER = '=' * 80 + '\n'
 _MAX_RECURSION_DEPTH = 50
 _BUNDLE_DIR = 'msg_defs'
+
+
+def _parse_quietly(parse, *args: Any) -> Any:
+    """Call a ros2msg parser of mcap_ros2, which prints its own complaint about a bad
+    definition to stderr before raising: the caller reports the exception, in one line."""
+    with contextlib.redirect_stderr(io.StringIO()):
+        return parse(*args)
 
 
 def _split_type(type_name: str) -> tuple[str, str, str]:
@@ -781,7 +789,7 @@ class BagWriter:
             raise BagError(f'unknown topic {topic!r}: call add_topic() before writing to it')
         try:
             if entry.encoder is None:
-                encoders = serialize_dynamic(entry.type, entry.definition)
+                encoders = _parse_quietly(serialize_dynamic, entry.type, entry.definition)
                 entry.encoder = encoders[entry.type]
             data = entry.encoder(_plain(message))
         except Exception as exc:       # noqa: BLE001 - mcap_ros2 raises many kinds
@@ -954,11 +962,14 @@ class _McapIndex:
             raise BagError(f'cannot read {path}: {exc.strerror or exc}') from None
         if self.size == 0:
             raise BagError(f'{path} is empty (0 bytes): nothing was recorded; delete the bag')
-        with open(path, 'rb') as f:
-            if f.read(8) != _MAGIC:
-                raise BagError(f'{path} is not an MCAP file (bad magic bytes)')
-            if not self._read_summary(f):
-                self._scan(f)
+        try:
+            with open(path, 'rb') as f:
+                if f.read(8) != _MAGIC:
+                    raise BagError(f'{path} is not an MCAP file (bad magic bytes)')
+                if not self._read_summary(f):
+                    self._scan(f)
+        except OSError as exc:
+            raise BagError(f'cannot read {path}: {exc.strerror or exc}') from None
 
     # -- summary ---------------------------------------------------------------------------
 
@@ -1220,6 +1231,8 @@ def _chunk_messages(chunk: Chunk) -> list[Message]:
 def _resolve_paths(bag_dir_or_mcap_path: str | os.PathLike[str]) -> tuple[Path, Path | None]:
     """(the MCAP, the bag directory or None when given a lone .mcap file)."""
     path = Path(bag_dir_or_mcap_path)
+    if path.is_file() and path.name == METADATA_FILE:     # the bag's metadata.yaml: its bag
+        path = path.parent
     if path.is_file():
         return path, path.parent if (path.parent / METADATA_FILE).exists() else None
     if not path.is_dir():
@@ -1265,6 +1278,7 @@ class BagReader:
         hint_dir = self._dir if self._dir is not None else self._path.parent
         self._index = _McapIndex(self._path, hint_dir)
         self._hint = _reindex_hint(hint_dir)
+        self._factory: DecoderFactory | None = None
         self._problems: list[str] = []
         if self._index.truncated:
             self._problems.append(
@@ -1373,12 +1387,11 @@ class BagReader:
             When a topic's schema is not ``ros2msg``/``cdr`` or cannot be parsed, or a message
             does not decode with it.
         """
-        factory = DecoderFactory()
         decoders: dict[int, Any] = {}
         for channel, schema, message in self._iter(topics):
             decoder = decoders.get(channel.id)
             if decoder is None:
-                decoder = decoders[channel.id] = self._decoder(factory, channel, schema)
+                decoder = decoders[channel.id] = self._decoder(channel, schema)
             try:
                 value = decoder(message.data)
             except Exception as exc:     # noqa: BLE001
@@ -1387,6 +1400,21 @@ class BagReader:
                                ) from None
             yield DecodedBagMessage(channel.topic, schema.name, message.log_time,
                                     message.publish_time, message.data, value)
+
+    def schema_problem(self, topic: str) -> str | None:
+        """Why the messages of ``topic`` cannot be decoded with the bag's schema, in one line.
+
+        None when they can (or when the bag has no such topic). Only the schema is looked at:
+        an encoding other than ``ros2msg``/``cdr``, a missing schema, or a definition the
+        ``ros2msg`` parser rejects.
+        """
+        for channel in self._index.channels.values():
+            if channel.topic == topic:
+                try:
+                    self._decoder(channel, self._index.schemas.get(channel.schema_id))
+                except BagError as exc:
+                    return str(exc)
+        return None
 
     def _file_order_messages(self) -> Iterator[tuple[Channel, Schema | None, Message]]:
         """The raw mcap records in file order (for :func:`reindex`)."""
@@ -1406,15 +1434,17 @@ class BagReader:
             channel = self._index.channels[message.channel_id]
             yield channel, self._index.schemas.get(channel.schema_id), message
 
-    def _decoder(self, factory: DecoderFactory, channel: Channel, schema: Schema | None) -> Any:
+    def _decoder(self, channel: Channel, schema: Schema | None) -> Any:
         if schema is None:
             raise BagError(f'topic {channel.topic} has no schema: its messages cannot be decoded')
         if schema.encoding != SCHEMA_ENCODING or channel.message_encoding != 'cdr':
             raise BagError(f'topic {channel.topic}: schema encoding {schema.encoding!r} / message '
                            f'encoding {channel.message_encoding!r} cannot be decoded (only '
                            f'{SCHEMA_ENCODING} with cdr)')
+        if self._factory is None:
+            self._factory = DecoderFactory()      # caches the decoder of each schema
         try:
-            decoder = factory.decoder_for(channel.message_encoding, schema)
+            decoder = _parse_quietly(self._factory.decoder_for, channel.message_encoding, schema)
         except Exception as exc:         # noqa: BLE001 - the rosidl parser raises many kinds
             raise BagError(f'cannot parse the {SCHEMA_ENCODING} schema of {schema.name} on '
                            f'{channel.topic}: {type(exc).__name__}: {exc}') from None
@@ -1428,8 +1458,9 @@ class BagReader:
         path = self._dir / METADATA_FILE
         if not path.exists():
             if not self._index.truncated:
-                self._problems.append(f'{self._dir} has no {METADATA_FILE} (ros2 bag info/play '
-                                      f'need it); {self._hint} to write it')
+                self._problems.append(f'{self._dir} has no {METADATA_FILE}: read from the MCAP '
+                                      f'alone (ros2 bag info/play need the file); {self._hint} '
+                                      'to write it')
             return None
         try:
             info = yaml.safe_load(path.read_text(encoding='utf-8'))['rosbag2_bagfile_information']
@@ -1706,6 +1737,9 @@ def _check_joint_state_topic(reader: BagReader, topic: str, stamp: str) -> None:
     if any(t.type not in ('sensor_msgs/msg/JointState', 'sensor_msgs/JointState')
            for t in infos):
         raise BagError(f'topic {topic} is {infos[0].type}, not sensor_msgs/msg/JointState')
+    if any(t.serialization_format != 'cdr' for t in infos):
+        raise BagError(f'topic {topic} is serialized as {infos[0].serialization_format!r}, '
+                       'not cdr: its JointState messages cannot be read')
 
 
 def joint_state_arrays_many(reader: BagReader, topics: Iterable[str], *, stamp: str = 'header'
@@ -1758,13 +1792,25 @@ class _SlowJointState:
     """JointState decoding through mcap_ros2, for encodings the fast parser does not take."""
 
     def __init__(self, reader: BagReader, topic: str) -> None:
-        schema_text, _ = message_definition('sensor_msgs/msg/JointState')
-        for info in reader._index.schemas.values():
-            if info.name in ('sensor_msgs/msg/JointState', 'sensor_msgs/JointState'):
-                schema_text = info.data.decode('utf-8')
         from mcap_ros2._dynamic import generate_dynamic
-        self._decode = generate_dynamic('sensor_msgs/msg/JointState', schema_text)[
-            'sensor_msgs/msg/JointState']
+        texts = [info.data.decode('utf-8', 'replace') for info in reader._index.schemas.values()
+                 if info.name in ('sensor_msgs/msg/JointState', 'sensor_msgs/JointState')
+                 and info.encoding == SCHEMA_ENCODING]
+        try:
+            texts.append(message_definition('sensor_msgs/msg/JointState')[0])
+        except BagError:
+            pass
+        self._decode = None
+        for text in texts:       # the bag's definition; if it does not parse, the standard one
+            try:
+                self._decode = _parse_quietly(generate_dynamic, 'sensor_msgs/msg/JointState',
+                                              text)['sensor_msgs/msg/JointState']
+                break
+            except Exception:      # noqa: BLE001 - the rosidl parser raises many kinds
+                continue
+        if self._decode is None:
+            raise BagError(f'{topic}: no usable sensor_msgs/msg/JointState definition to decode '
+                           'its messages with')
         self._topic = topic
 
     def parse(self, record: BagMessage) -> tuple[int, tuple[str, ...], list[np.ndarray]]:

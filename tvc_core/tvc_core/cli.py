@@ -1,8 +1,9 @@
 """The ``tvc`` command: ``tvc sim`` runs the closed loop offline, ``tvc report`` analyses a bag.
 
-Other packages add verbs through the ``tvc.verbs`` entry-point group (``tvc_bringup`` adds
-``hil``, ``replay``, ``record`` and ``bag``); each entry point names a function that takes the
-argparse sub-parsers and registers its verb, like ros2cli's verb extensions.
+``tvc bag info``/``tvc bag reindex`` inspect and repair bags. Other packages add verbs through
+the ``tvc.verbs`` entry-point group (``tvc_bringup`` adds ``hil``, ``replay``, ``record`` and
+``params``); each entry point names a function that takes the argparse sub-parsers and
+registers its verb, like ros2cli's verb extensions.
 
 Errors in what the user gave (a parameter out of range, a damaged bag) end with one line on
 stderr naming the problem and exit status 2, never a traceback.
@@ -82,15 +83,8 @@ def print_report(obj: dict, stream=sys.stdout) -> None:
 
 def _load_overrides(path: str, channels: dict) -> dict:
     """Apply a YAML file ``{common: {...}, pitch: {...}, yaw: {...}}`` to the channel configs."""
-    import yaml
-    from .params import ChannelConfig, from_mapping
-    try:
-        with open(path, encoding='utf-8') as stream:
-            data = yaml.safe_load(stream) or {}
-    except OSError as exc:
-        raise ParameterError(f'{path}: cannot read: {exc.strerror}') from None
-    except yaml.YAMLError as exc:
-        raise ParameterError(f'{path}: not valid YAML: {exc}') from None
+    from .params import ChannelConfig, from_mapping, read_yaml
+    data = read_yaml(path) or {}
     if not isinstance(data, dict):
         raise ParameterError(f'{path}: expected a mapping with keys common, '
                              + ', '.join(channels))
@@ -239,7 +233,156 @@ def _run_interface(args) -> int:
     return 0
 
 
-_BUILTIN = {'sim': verb_sim, 'report': verb_report, 'interface': verb_interface}
+def verb_bag(subparsers) -> None:
+    p = subparsers.add_parser(
+        'bag', help='inspect a bag (info) or repair it (reindex); no ROS needed',
+        description='Inspect or repair a rosbag2 (mcap) bag without ROS: info prints what '
+        'ros2 bag info does, plus whether the MCAP was cut short and what else is wrong; '
+        'reindex rebuilds metadata.yaml and repairs a cut-short MCAP from its complete chunks.')
+    sub = p.add_subparsers(dest='bag_command', metavar='COMMAND')
+    sub.required = True
+    info = sub.add_parser('info', help='topics, types, counts, times, damage of a bag',
+                          description='Print the files, size, duration, start and end time, '
+                          'message count and topics of a bag (like ros2 bag info), whether the '
+                          'MCAP was cut short, and any problem found. Exit status 0 when the '
+                          'bag opens, even with problems; 2 when it cannot be read at all.')
+    info.add_argument('bag', help='bag directory (or its .mcap file)')
+    info.add_argument('--json', action='store_true', help='print exactly one JSON object')
+    info.set_defaults(func=_run_bag_info)
+    reindex = sub.add_parser('reindex', help='rebuild metadata.yaml, repair a cut-short MCAP',
+                             description='Rebuild metadata.yaml from the MCAP. A cut-short MCAP '
+                             '(a killed recorder) is first rewritten from its complete chunks '
+                             'with a proper summary; the original is kept as '
+                             '<name>.mcap.damaged.')
+    reindex.add_argument('bag', help='bag directory (or its .mcap file)')
+    reindex.set_defaults(func=_run_bag_reindex)
+
+
+def _open_bag(path: str):
+    """(BagReader, its warnings as lines); errors raise BagError."""
+    from .bag import BagReader
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter('always')
+        reader = BagReader(path)
+    return reader, [str(w.message) for w in caught]
+
+
+def bag_info(path: str) -> dict:
+    """What ``tvc bag info --json`` prints."""
+    import yaml
+    from .bag import BagError
+    reader, _ = _open_bag(path)
+    if reader.truncated and reader.message_count == 0:
+        raise BagError(f'{reader.path} was cut short before its first complete chunk: no '
+                       'message can be read; nothing to recover')
+    meta = reader.metadata or {}
+    distro = meta.get('ros_distro')
+    if distro is None:
+        try:
+            recorded = yaml.safe_load(reader.mcap_metadata.get('rosbag2', {})
+                                      .get('serialized_metadata') or '')
+            distro = recorded.get('ros_distro') if isinstance(recorded, dict) else None
+        except yaml.YAMLError:
+            distro = None
+    problems = reader.problems
+    by_type: dict[str, list[str]] = {}
+    for t in reader.topics:
+        problem = reader.schema_problem(t.name)
+        if problem and not any(p.startswith(f'schema {t.type} has encoding') for p in problems):
+            by_type.setdefault(t.type, []).append(problem)
+    for found in by_type.values():        # one line per schema, not one per topic
+        problems.append(found[0] + (f' (and {len(found) - 1} more topics of that type)'
+                                    if len(found) > 1 else ''))
+    repair = any('tvc bag reindex' in p for p in problems)
+    start, end = reader.start_time_ns, reader.end_time_ns
+    bag_dir = reader.bag_dir if reader.bag_dir is not None else reader.path.parent
+    return {'bag': str(bag_dir.resolve()), 'files': [reader.path.name],
+            'size_bytes': reader.path.stat().st_size,
+            'storage_identifier': 'mcap', 'ros_distro': str(distro or ''),
+            'duration_ns': 0 if start is None else end - start,
+            'start_ns': start, 'end_ns': end, 'message_count': reader.message_count,
+            'topics': [{'name': t.name, 'type': t.type,
+                        'serialization_format': t.serialization_format,
+                        'message_count': t.message_count} for t in reader.topics],
+            'truncated': reader.truncated, 'metadata_yaml': reader.metadata is not None,
+            'problems': problems,
+            'repair': f'tvc bag reindex {bag_dir}' if repair else None}
+
+
+def _stamp_text(ns: int | None) -> str:
+    import time
+    if ns is None:
+        return '-'
+    sec, frac = divmod(ns, 1_000_000_000)
+    return time.strftime('%b %e %Y %H:%M:%S', time.localtime(sec)) + f'.{frac:09d} ' \
+        f'({sec}.{frac:09d})'
+
+
+def _size_text(n: int) -> str:
+    for unit in ('B', 'KiB', 'MiB', 'GiB'):
+        if n < 1024 or unit == 'GiB':
+            return f'{n} {unit}' if unit == 'B' else f'{n:.1f} {unit}'
+        n /= 1024
+    return ''
+
+
+def _run_bag_info(args) -> int:
+    obj = bag_info(args.bag)
+    if args.json:
+        print(json.dumps(obj))
+        return 0
+    rows = [('Files', ', '.join(obj['files'])), ('Bag size', _size_text(obj['size_bytes'])),
+            ('Storage id', obj['storage_identifier']), ('ROS Distro', obj['ros_distro'] or '-'),
+            ('Duration', f'{obj["duration_ns"] / 1e9:.9f}s'),
+            ('Start', _stamp_text(obj['start_ns'])), ('End', _stamp_text(obj['end_ns'])),
+            ('Messages', str(obj['message_count']))]
+    for row in rows:
+        print(f'{row[0] + ":":19s}{row[1]}')
+    width = max([len(t['name']) for t in obj['topics']] + [0])
+    lines = [f'Topic: {t["name"]:{width}s} | Type: {t["type"]} | Count: {t["message_count"]} | '
+             f'Serialization Format: {t["serialization_format"]}' for t in obj['topics']]
+    print(f'{"Topic information:":19s}' + ('\n' + ' ' * 19).join(lines or ['none']))
+    print(f'{"Truncated:":19s}' + ('yes (cut short: the data up to the last complete '
+                                   'chunk reads)' if obj['truncated'] else 'no'))
+    print(f'{"metadata.yaml:":19s}' + ('present' if obj['metadata_yaml'] else 'missing'))
+    print(f'{"Problems:":19s}' + ('\n' + ' ' * 19).join(obj['problems'] or ['none']))
+    if obj['repair']:
+        print(f'{"Repair:":19s}{obj["repair"]}')
+    return 0
+
+
+def _run_bag_reindex(args) -> int:
+    from .bag import reindex
+    reader, _ = _open_bag(args.bag)
+    mcap = reader.path
+    bag_dir = reader.bag_dir if reader.bag_dir is not None else mcap.parent
+    meta_path = bag_dir / 'metadata.yaml'
+    old = meta_path.read_text(encoding='utf-8') if meta_path.is_file() else None
+    kept_before = set(mcap.parent.glob(mcap.name + '.damaged*'))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter('always')
+        info = reindex(args.bag)
+    for w in caught:
+        print(f'warning: {w.message}', file=sys.stderr)
+    if reader.truncated:
+        kept = sorted(set(mcap.parent.glob(mcap.name + '.damaged*')) - kept_before)
+        print(f'repaired {mcap} (cut short): rewrote the {info["message_count"]} messages of '
+              'its complete chunks with a summary'
+              + (f'; the damaged original is kept as {kept[-1].name}' if kept else ''))
+        if not info['message_count']:
+            print('warning: no chunk was complete: the repaired bag holds no message',
+                  file=sys.stderr)
+    new = meta_path.read_text(encoding='utf-8')
+    state = 'it was missing' if old is None else 'unchanged' if old == new \
+        else 'it disagreed with the MCAP'
+    print(f'wrote {meta_path}: {info["message_count"]} messages on '
+          f'{len(info["topics_with_message_count"])} topics, '
+          f'{info["duration"]["nanoseconds"] / 1e9:.9g} s ({state})')
+    return 0
+
+
+_BUILTIN = {'sim': verb_sim, 'report': verb_report, 'interface': verb_interface,
+            'bag': verb_bag}
 
 
 def build_parser() -> argparse.ArgumentParser:

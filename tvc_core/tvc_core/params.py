@@ -21,7 +21,7 @@ import yaml
 __all__ = [
     'ActuatorParams', 'ChannelConfig', 'DisturbanceParams', 'ParameterError', 'PidGains',
     'ReferenceParams', 'SensorParams', 'SmcGains', 'SupervisorParams', 'describe', 'from_mapping',
-    'load_yaml', 'to_mapping', 'CHANNEL_NAMES',
+    'load_yaml', 'read_yaml', 'to_mapping', 'CHANNEL_NAMES',
 ]
 
 CHANNEL_NAMES = ('pitch', 'yaw')
@@ -249,7 +249,11 @@ def check_value(key: str, value: Any, f: dataclasses.Field) -> Any:
     if typ is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ParameterError(f'{key} = {value!r}: expected a number; allowed {allowed}')
-        value = float(value)
+        try:
+            value = float(value)
+        except OverflowError:
+            raise ParameterError(f'{key} = {_short(value)}: too large for a float; allowed '
+                                 f'{allowed}') from None
         if not math.isfinite(value):
             raise ParameterError(f'{key} = {value!r}: not finite; allowed {allowed}')
     elif typ is int:
@@ -283,9 +287,11 @@ def from_mapping(cls: type, mapping: Mapping[str, Any] | None, prefix: str = '',
         raise ParameterError(f'{prefix.rstrip(".") or "<top>"}: expected a mapping, '
                              f'got {mapping!r}')
     fields = {f.name: f for f in dataclasses.fields(cls)}
-    unknown = sorted(set(mapping) - set(fields))
+    unknown = sorted((k for k in mapping if k not in fields), key=repr)
     if unknown:
-        raise ParameterError(f'{prefix}{unknown[0]}: unknown parameter; known: '
+        name = unknown[0] if isinstance(unknown[0], str) and unknown[0].isprintable() \
+            else repr(unknown[0])
+        raise ParameterError(f'{prefix}{name}: unknown parameter; known: '
                              + ', '.join(sorted(fields)))
     changes = {}
     for name, value in mapping.items():
@@ -326,15 +332,31 @@ def to_mapping(obj: Any) -> dict[str, Any]:
     return dataclasses.asdict(obj)
 
 
-def load_yaml(path: str, cls: type = ChannelConfig, base: Any = None) -> Any:
-    """Load and validate a YAML parameter file into ``cls``."""
+def _short(value: Any, limit: int = 60) -> str:
+    text = repr(value)
+    return text if len(text) <= limit else text[:limit] + '...'
+
+
+def read_yaml(path: str) -> Any:
+    """The content of a YAML file, or ParameterError with a one-line reason."""
     try:
         with open(path, encoding='utf-8') as stream:
-            data = yaml.safe_load(stream)
+            return yaml.safe_load(stream)
     except OSError as exc:
         raise ParameterError(f'{path}: cannot read: {exc.strerror}') from None
-    except yaml.YAMLError as exc:
-        raise ParameterError(f'{path}: not valid YAML: {exc}') from None
+    except UnicodeDecodeError as exc:
+        raise ParameterError(f'{path}: not UTF-8 text (byte {exc.start})') from None
+    except RecursionError:
+        raise ParameterError(f'{path}: not valid YAML: nested too deeply') from None
+    except Exception as exc:  # noqa: BLE001 - PyYAML raises ValueError, AttributeError ...
+        # for a tagged scalar it cannot build; its own messages span lines
+        text = ' '.join(str(exc).split()) or type(exc).__name__
+        raise ParameterError(f'{path}: not valid YAML: {text}') from None
+
+
+def load_yaml(path: str, cls: type = ChannelConfig, base: Any = None) -> Any:
+    """Load and validate a YAML parameter file into ``cls``."""
+    data = read_yaml(path)
     try:
         return from_mapping(cls, data if data is not None else {}, '', base)
     except ParameterError as exc:

@@ -209,7 +209,8 @@ def _reference_series(reader: BagReader, grid_ns: np.ndarray, channels: list[str
 def _custom_data(reader: BagReader) -> dict:
     """custom_data of metadata.yaml, or of the MCAP's rosbag2 record when the file is gone."""
     meta = reader.metadata
-    if isinstance(meta, dict) and meta.get('custom_data'):
+    if isinstance(meta, dict) and isinstance(meta.get('custom_data'), dict) \
+            and meta['custom_data']:
         return dict(meta['custom_data'])
     import yaml
     record = reader.mcap_metadata.get('rosbag2', {}).get('serialized_metadata')
@@ -218,8 +219,10 @@ def _custom_data(reader: BagReader) -> dict:
             data = yaml.safe_load(record) or {}
         except yaml.YAMLError:
             return {}
-        data = data.get('rosbag2_bagfile_information', data)
-        return dict(data.get('custom_data') or {})
+        if isinstance(data, dict):
+            data = data.get('rosbag2_bagfile_information', data)
+        custom = data.get('custom_data') if isinstance(data, dict) else None
+        return dict(custom) if isinstance(custom, dict) else {}
     return {}
 
 
@@ -230,10 +233,21 @@ def read_run(bag: str) -> RunData:
         _w.simplefilter('always')
         reader = BagReader(bag)
     notes = [str(w.message) for w in caught]
+    repair = f'`tvc bag reindex {reader.path.parent}`'
     if reader.truncated:
+        if reader.message_count == 0:
+            raise BagError(f'{bag}: the bag was cut short before its first complete chunk: no '
+                           'message can be read; nothing to report')
         notes.insert(0, 'the bag was cut short (no MCAP summary): reporting the data up to the '
-                     'last complete chunk; `tvc bag reindex` repairs it')
-    topics = {t.name for t in reader.topics}
+                     f'last complete chunk; {repair} repairs it')
+    cut = ' (the bag was cut short: only its complete chunks are read)' if reader.truncated \
+        else ''
+    counts: dict[str, int] = {}
+    types: dict[str, str] = {}
+    for t in reader.topics:
+        counts[t.name] = counts.get(t.name, 0) + t.message_count
+        types.setdefault(t.name, t.type)
+    topics = {name for name, n in counts.items() if n}
     custom = {}
     raw = _custom_data(reader).get(CUSTOM_KEY)
     if raw:
@@ -241,17 +255,30 @@ def read_run(bag: str) -> RunData:
             custom = json.loads(raw)
         except ValueError:
             notes.append('custom_data tvc is not JSON; using defaults')
+        if not isinstance(custom, dict):
+            notes.append('custom_data tvc is not a JSON object; using defaults')
+            custom = {}
     truth = '/tvc/sim/joint_states' in topics
     base_topic = '/tvc/sim/joint_states' if truth else '/tvc/nozzle/joint_states'
     if base_topic not in topics:
-        raise BagError(f'{bag}: neither /tvc/sim/joint_states nor /tvc/nozzle/joint_states '
-                       'recorded; nothing to report')
+        raise BagError(f'{bag}: no message on /tvc/sim/joint_states or /tvc/nozzle/joint_states'
+                       f'{cut}; nothing to report')
     if '/tvc/reference' not in topics:
-        raise BagError(f'{bag}: no /tvc/reference recorded; nothing to compare against')
-    arrays = joint_state_arrays_many(reader, [base_topic] + [
+        raise BagError(f'{bag}: no message on /tvc/reference{cut}; nothing to compare against')
+    if types['/tvc/reference'] not in ('trajectory_msgs/msg/JointTrajectory',
+                                       'trajectory_msgs/JointTrajectory'):
+        raise BagError(f'{bag}: /tvc/reference is {types["/tvc/reference"] or "of no type"}, '
+                       'not trajectory_msgs/msg/JointTrajectory')
+    state_topics = [base_topic] + [
         t for t in ('/tvc/motor/joint_states', '/tvc/nozzle/joint_states',
                     '/tvc/motor/torque_command', '/tvc/controller/state', '/tvc/sim/loads')
-        if t != base_topic])
+        if t != base_topic]
+    arrays = joint_state_arrays_many(reader, state_topics)
+    undecodable = [(t, reader.schema_problem(t)) for t in state_topics if t in topics]
+    undecodable = [(t, why) for t, why in undecodable if why]
+    if undecodable:
+        notes.append(f'the schema of {", ".join(t for t, _ in undecodable)} is unusable '
+                     f'({undecodable[0][1]}); read as standard sensor_msgs/msg/JointState CDR')
     g_ns, g_names, g_pos, g_vel, g_eff = arrays[base_topic]
     order = np.argsort(g_ns, kind='stable')
     g_ns, g_pos, g_vel, g_eff = g_ns[order], g_pos[order], g_vel[order], g_eff[order]
@@ -264,13 +291,22 @@ def read_run(bag: str) -> RunData:
     if not channels:
         raise BagError(f'{bag}: {base_topic} names no <channel>_nozzle_joint')
     constants = custom.get('channels', {})
-    epoch = int(custom.get('epoch_ns', 0) or 0)
-    duration = custom.get('duration_s')
+    if not isinstance(constants, dict) or not all(isinstance(v, dict)
+                                                  for v in constants.values()):
+        notes.append('custom_data tvc channels is not a mapping of channels; using defaults')
+        constants = {}
+    try:
+        epoch = int(custom.get('epoch_ns', 0) or 0)
+        duration = float(custom['duration_s']) if custom.get('duration_s') else None
+        end_ns = None if duration is None else epoch + int(round(duration * 1e9))
+    except (TypeError, ValueError, OverflowError):
+        raise BagError(f'{bag}: custom_data tvc has an epoch_ns or duration_s that is not a '
+                       'finite number') from None
     refs = _reference_series(reader, g_ns, channels, constants)
     have_ref = np.all([np.isfinite(refs[c][:, 0]) for c in channels], axis=0)
     keep = have_ref & (g_ns >= epoch)
-    if duration:
-        keep &= g_ns <= epoch + int(round(float(duration) * 1e9))
+    if end_ns is not None:
+        keep &= g_ns <= end_ns
     if not np.any(keep):
         raise BagError(f'{bag}: no sample of {base_topic} lies where a reference is known')
     grid = g_ns[keep]

@@ -53,7 +53,12 @@ class SensorSupervisor:
         p = self.p
         if not (math.isfinite(y.motor_angle_rad) and math.isfinite(y.nozzle_angle_rad)):
             return 'non-finite sensor value'
+        if not math.isfinite(y.stamp_s):
+            return 'non-finite sample stamp'
         last = self.last
+        if last is not None and y.stamp_s < last.stamp_s:
+            return (f'sample stamped {1e3 * (last.stamp_s - y.stamp_s):.3f} ms before the '
+                    'previous one')
         self.last = y
         disagreement = y.nozzle_angle_rad - self.ratio * y.motor_angle_rad
         if self.offset is None:
@@ -154,6 +159,7 @@ class ChannelController:
         if self.state == ARMED:
             self.state = DISARMED
         self.reason = reason
+        self.auto_arm = False            # a disarm holds until an explicit arm
 
     def fault(self, reason: str, t: float) -> None:
         """Enter the safe state (zero torque) now."""
@@ -198,7 +204,11 @@ class ChannelController:
         self.last_reference = ref = self.reference_at(y.stamp_s)
         if self.state != ARMED:
             return ControlOutput(0.0, _NAN_INTERNALS)
-        return self.ctrl.update(y, ref)
+        out = self.ctrl.update(y, ref)
+        if not math.isfinite(out.torque_nm):   # defence in depth: the law itself failed
+            self.fault('controller computed a non-finite torque', y.stamp_s)
+            return ControlOutput(0.0, out.internals)
+        return out
 
     @property
     def adaptive_parameters(self) -> list[float]:

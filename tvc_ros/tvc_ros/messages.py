@@ -91,6 +91,8 @@ def parse_joint_positions(msg: JointState, wanted: Sequence[str], what: str,
         if len(msg.velocity) != len(names):
             raise MessageError(f'{what}: {len(names)} names but {len(msg.velocity)} velocities')
         vel = [float(msg.velocity[i]) for i in idx]
+        if not allow_nonfinite and not all(math.isfinite(v) for v in vel):
+            raise MessageError(f'{what}: non-finite velocity {vel}')
     return stamp_ns(msg.header.stamp), pos, vel
 
 

@@ -117,11 +117,13 @@ def install_parameter_hooks(node: Node, sets: list[ParameterSet],
     pending: dict[int, Any] = {}
 
     def on_set(params) -> SetParametersResult:
+        pending.clear()                   # nothing of an earlier, refused set survives
         for i, ps in enumerate(sets):
             if not ps.owns(params):
                 continue
             value, reason = ps.validate(params)
             if value is None:
+                pending.clear()
                 node.get_logger().warning(f'parameter change refused: {reason}')
                 return SetParametersResult(successful=False, reason=reason)
             pending[i] = value
