@@ -1,7 +1,6 @@
 """The tvc command as a user runs it: help, JSON output, bad input, bags and figures."""
 
 import json
-from pathlib import Path
 import subprocess
 import sys
 
@@ -54,7 +53,8 @@ def test_literal_law_is_runnable_and_fails():
 
 @pytest.mark.parametrize('text, key', [
     ('pitch:\n  smc:\n    eta: -5\n', 'pitch.smc.eta'),
-    ('common:\n  actuator:\n    motor_inertia_kg_m2: .nan\n', 'common.actuator.motor_inertia_kg_m2'),
+    ('common:\n  actuator:\n    motor_inertia_kg_m2: .nan\n',
+     'common.actuator.motor_inertia_kg_m2'),
     ('pitch:\n  smc:\n    etaa: 5\n', 'pitch.smc.etaa'),
     ('roll:\n  smc:\n    eta: 5\n', 'roll'),
 ])

@@ -62,7 +62,8 @@ def test_killed_controller_leaves_the_plant_safe_and_a_restart_resumes(tmp_path)
         idle = (t > t_last) & (t < t_back)
         zero = t[idle & (r.applied_nm == 0.0)]
         assert zero.size
-        print(f'\nMEASURED kill -9 controller ({ch}): zero torque {1e3 * (zero.min() - t_last):.1f}'
+        print(f'\nMEASURED kill -9 controller ({ch}): zero torque '
+              f'{1e3 * (zero.min() - t_last):.1f}'
               f' ms after the last command; restarted controller commands after '
               f'{t_back - t_last:.3f} s; max |nozzle| '
               f'{np.degrees(np.max(np.abs(r.state[:, 2]))):.2f} deg')

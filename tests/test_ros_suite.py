@@ -67,8 +67,8 @@ def test_colcon_workspace_has_the_ros2_run_layout(tmp_path):
         assert (install / pkg / 'share' / pkg / 'package.xml').is_file()
         assert (install / pkg / 'share' / 'ament_index' / 'resource_index' / 'packages'
                 / pkg).is_file()
-    for pkg, cfg in (('tvc_plant_node', 'plant.yaml'), ('tvc_controller_node',
-                                                       'controller.yaml'),
+    for pkg, cfg in (('tvc_plant_node', 'plant.yaml'),
+                     ('tvc_controller_node', 'controller.yaml'),
                      ('tvc_autopilot_node', 'autopilot.yaml')):
         assert (install / pkg / 'share' / pkg / 'config' / cfg).is_file()
     assert (install / 'tvc_bringup' / 'share' / 'tvc_bringup' / 'launch'

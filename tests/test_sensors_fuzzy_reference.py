@@ -62,10 +62,10 @@ def test_ideal_sensors_report_the_truth():
 # ---- fuzzy system -----------------------------------------------------------------------------
 def brute_force(f: FuzzyFriction, th, dth):
     """Eqs. (16) and (18) written out as printed, with the double sums."""
-    def mu(v, axis, l):
+    def mu(v, axis, j):
         r = f.ranges[axis]
         v = min(max(v, -r), r)
-        return math.exp(-f.inv_two_sigma2[axis] * (v - f.centres[axis][l]) ** 2)
+        return math.exp(-f.inv_two_sigma2[axis] * (v - f.centres[axis][j]) ** 2)
     M = f.sets
     den = sum(mu(th, 0, a) * mu(dth, 1, b) for a in range(M) for b in range(M))
     xi = [mu(th, 0, a) * mu(dth, 1, b) / den for a in range(M) for b in range(M)]

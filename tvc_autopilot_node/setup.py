@@ -17,7 +17,7 @@ setup(
     zip_safe=True,
     maintainer='tvc-hil developers',
     maintainer_email='dev@tvc-hil.invalid',
-    description='Publishes the pitch and yaw nozzle references (step, point-to-point, sine, chirp) with rate and acceleration for the feed-forward.',
+    description='Pitch and yaw nozzle references for the TVC controller.',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

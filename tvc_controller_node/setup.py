@@ -17,7 +17,7 @@ setup(
     zip_safe=True,
     maintainer='tvc-hil developers',
     maintainer_email='dev@tvc-hil.invalid',
-    description='The sliding-mode controller (and PID baseline) of both TVC channels at a fixed rate, with reference guard, sensor supervision and arming.',
+    description='Sliding-mode controller (and PID baseline) of both TVC channels.',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

@@ -82,8 +82,9 @@ class AutopilotNode(Node):
                 self.epoch_ns = self.get_clock().now().nanoseconds
             self.create_timer(1.0 / self.rate_hz, self._tick, clock=steady)
         self.create_timer(0.5, self._publish_diagnostics, clock=steady)
-        self.get_logger().info(f'{self.clock_mode} references at {self.rate_hz:g} Hz: ' + ', '.join(
-            f'{ch} {ps.value.reference.profile}' for ch, ps in zip(CHANNEL_NAMES, self.params)))
+        profiles = ', '.join(f'{ch} {ps.value.reference.profile}'
+                             for ch, ps in zip(CHANNEL_NAMES, self.params))
+        self.get_logger().info(f'{self.clock_mode} references at {self.rate_hz:g} Hz: {profiles}')
 
     def _build_profiles(self) -> None:
         profiles, notes = [], []

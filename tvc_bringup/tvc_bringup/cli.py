@@ -61,5 +61,9 @@ def verb_params(subparsers) -> None:
     from tvc_core.scenarios import SCENARIOS
     p.add_argument('--scenario', choices=SCENARIOS, default='robust')
     p.add_argument('--clock', choices=('realtime', 'lockstep'), default='realtime')
-    p.set_defaults(func=lambda a: print(default_parameters(f'tvc_{a.node}', a.scenario,
-                                                            a.clock), end='') or 0)
+    p.set_defaults(func=_run_params)
+
+
+def _run_params(args) -> int:
+    print(default_parameters(f'tvc_{args.node}', args.scenario, args.clock), end='')
+    return 0

@@ -371,5 +371,3 @@ def timing_summary(stats: dict, rate_hz: float) -> dict:
             entry['rate_error_pct'] = _r(100.0 * (tm['mean_rate_hz'] - rate_hz) / rate_hz, 3)
         out[key] = entry
     return out
-
-

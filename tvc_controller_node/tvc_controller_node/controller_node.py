@@ -35,7 +35,6 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool
 from trajectory_msgs.msg import JointTrajectory
 
-from tvc_core.controllers import INTERNAL_NAMES
 from tvc_core.interface import (CONTROLLER_STATE_NAMES, motor_joint, nozzle_joint, RELIABLE)
 from tvc_core.params import ChannelConfig, CHANNEL_NAMES
 from tvc_core.reference import ReferenceSample
@@ -362,8 +361,8 @@ class ControllerNode(Node):
                       'clock_mode': self.clock_mode, 'steps': self.steps,
                       'states': {ch: cc.state for ch, cc in zip(CHANNEL_NAMES, self.channels)},
                       'faults': {ch: cc.faults for ch, cc in zip(CHANNEL_NAMES, self.channels)},
-                      'last_fault': {ch: cc.last_fault for ch, cc in zip(CHANNEL_NAMES,
-                                                                        self.channels)},
+                      'last_fault': {ch: cc.last_fault
+                                     for ch, cc in zip(CHANNEL_NAMES, self.channels)},
                       'held_periods': self.held,
                       'rejected': self.rejected, 'cpu_s': time.process_time(),
                       'timing': self.stats.report()}

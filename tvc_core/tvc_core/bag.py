@@ -115,7 +115,8 @@ import yaml
 from .interface import qos_dict, QosSpec
 
 __all__ = ['BagError', 'BagWarning', 'BagWriter', 'BagReader', 'TopicInfo', 'BagMessage',
-           'DecodedBagMessage', 'JointStateEncoder', 'joint_state_arrays_many', 'reindex', 'message_definition', 'offered_qos_profiles',
+           'DecodedBagMessage', 'JointStateEncoder', 'joint_state_arrays_many', 'reindex',
+           'message_definition', 'offered_qos_profiles',
            'offered_qos_profiles_yaml', 'write_bundled_definitions', 'joint_state_arrays',
            'METADATA_VERSION', 'SUITE_TYPES', 'DEFAULT_CHUNK_SIZE', 'DEFAULT_CHUNK_DURATION_NS']
 

@@ -8,7 +8,7 @@ disturbance torque w [N m] at the nozzle.
 
     J_m \\ddot\\theta_m = u - N D(T_l) - V_m \\dot\\theta_m                      (8, 9)
 
-    J_n \\ddot\\theta_n = D(T_l) - F_n - w,\\quad F_n = V_n\\dot\\theta_n + B_n\\theta_n    (11, 12)
+    J_n \\ddot\\theta_n = D(T_l) - F_n - w,\\quad F_n = V_n\\dot\\theta_n + B_n\\theta_n  (11, 12)
 
     T_l = H K_r (H_m \\theta_m - H \\theta_n)                                     (11, 14, 15)
 
@@ -210,7 +210,8 @@ class ChannelPlant:
         stop = 0
         if self.at_stop:
             # stays on the stop while the net torque presses the nozzle against it
-            net = self.transmitted_torque_nm(x) - self.params.nozzle_stiffness_nm_per_rad * x[2] - w
+            net = (self.transmitted_torque_nm(x)
+                   - self.params.nozzle_stiffness_nm_per_rad * x[2] - w)
             if net * self.at_stop > 0.0:
                 stop = 1 if self.at_stop > 0 else 2
             else:

@@ -163,8 +163,8 @@ class PidGains:
                                 '(2-DOF PID: u = Kp (b r - y) + ...)', 0.0, 1.0)
     integral_limit_nm: float = _p(0.3, 'N m', 'anti-windup clamp on the integral term',
                                   0.0, 1e3)
-    integral_band_rad: float = _p(math.radians(0.01), 'rad', 'integral separation: integrate only while '
-                                  '|error| < this; 0 = always', 0.0, 1.0)
+    integral_band_rad: float = _p(math.radians(0.01), 'rad', 'integral separation: integrate '
+                                  'only while |error| < this; 0 = always', 0.0, 1.0)
 
 
 @dataclass(frozen=True)
@@ -244,8 +244,8 @@ def check_value(key: str, value: Any, f: dataclasses.Field) -> Any:
     allowed = _range_text(meta)
     if value is None:
         raise ParameterError(f'{key}: missing value; allowed {allowed}')
-    typ = f.type if isinstance(f.type, type) else {'float': float, 'int': int,
-                                                     'str': str, 'bool': bool}[f.type]
+    types = {'float': float, 'int': int, 'str': str, 'bool': bool}
+    typ = f.type if isinstance(f.type, type) else types[f.type]
     if typ is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ParameterError(f'{key} = {value!r}: expected a number; allowed {allowed}')

@@ -20,8 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .bag import BagError, BagReader, BagWriter, joint_state_arrays_many, JointStateEncoder
-from .interface import (CONTROLLER_STATE_NAMES, motor_joint, nozzle_joint, SIM_LOAD_NAMES,
-                        topic)
+from .interface import motor_joint, nozzle_joint, SIM_LOAD_NAMES, topic
 from .controllers import INTERNAL_NAMES
 from .params import ActuatorParams, ChannelConfig, CHANNEL_NAMES, ReferenceParams
 from .reference import ReferenceSample
@@ -151,6 +150,11 @@ def _pick(array: np.ndarray, cols: list[int | None]) -> np.ndarray:
         if c is not None:
             out[:, j] = array[:, c]
     return out
+
+
+def _joint_column(grid: np.ndarray, arrays: tuple, joint: str, field: int) -> np.ndarray:
+    """One joint's positions (field 2) or efforts (4) of joint_state_arrays, on ``grid``."""
+    return _align(grid, arrays[0], _pick(arrays[field], _columns(arrays[1], [joint])))[:, 0]
 
 
 def _reference_series(reader: BagReader, grid_ns: np.ndarray, channels: list[str],
@@ -329,17 +333,14 @@ def read_run(bag: str) -> RunData:
             st = np.full((n, 4), np.nan)
         meas = np.full((n, 2), np.nan)
         if motor is not None:
-            meas[:, 0] = _align(grid, motor[0], _pick(motor[2], _columns(motor[1],
-                                                                          [motor_joint(c)])))[:, 0]
+            meas[:, 0] = _joint_column(grid, motor, motor_joint(c), 2)
         if nozzle is not None:
-            meas[:, 1] = _align(grid, nozzle[0], _pick(nozzle[2], _columns(
-                nozzle[1], [nozzle_joint(c)])))[:, 0]
+            meas[:, 1] = _joint_column(grid, nozzle, nozzle_joint(c), 2)
         if not truth:
             st[:, 0], st[:, 2] = meas[:, 0], meas[:, 1]
         cmd = np.full(n, np.nan)
         if command is not None:
-            cmd = _align(grid, command[0], _pick(command[4], _columns(command[1],
-                                                                       [motor_joint(c)])))[:, 0]
+            cmd = _joint_column(grid, command, motor_joint(c), 4)
         internals = {q: np.full(n, np.nan) for q in INTERNAL_NAMES}
         sets = int(k.get('fuzzy_sets', 5))
         adaptive = np.zeros((0, 0))

@@ -143,7 +143,7 @@ class ChannelRun:
 
     name: str
     t: np.ndarray
-    ref: np.ndarray              # (n, 3): angle, rate, accel of the reference [rad, rad/s, rad/s^2]
+    ref: np.ndarray              # (n, 3): reference angle, rate, accel [rad, rad/s, rad/s^2]
     state: np.ndarray            # (n, 4): true th_m, th_m', th_n, th_n' at t_k
     measured: np.ndarray         # (n, 2): encoder motor angle, transducer nozzle angle [rad]
     command_nm: np.ndarray       # u_k computed at t_k

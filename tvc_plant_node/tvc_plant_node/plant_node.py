@@ -27,7 +27,6 @@ import time
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.task import Future
 from rcl_interfaces.msg import ParameterDescriptor
 from sensor_msgs.msg import JointState
@@ -39,7 +38,7 @@ from tvc_core.sensors import sensor_seeds
 from tvc_core.sim import ChannelLoop
 from tvc_core.timing import LoopStats
 from tvc_ros.messages import (clock_message, diagnostic_array, JointValues, MessageError,
-                              NamedValues, parse_joint_positions, status, stamp_ns)
+                              NamedValues, status, stamp_ns)
 from tvc_ros.params import install_parameter_hooks, ParameterSet
 from tvc_ros.polling import Poller
 from tvc_ros.qos import profile, topic_profile
@@ -331,7 +330,7 @@ class PlantNode(Node):
             return
         self._lockstep_publish()
 
-    # ---- health ----------------------------------------------------------------------------------
+    # ---- health ----------------------------------------------------------------------------
     def _publish_diagnostics(self) -> None:
         statuses = []
         for c, (ch, loop) in enumerate(zip(CHANNEL_NAMES, self.loops)):
