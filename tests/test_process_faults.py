@@ -58,7 +58,7 @@ def test_killed_controller_leaves_the_plant_safe_and_a_restart_resumes(tmp_path)
         assert before.size and after.size
         t_last, t_back = before.max(), after.min()
         assert 3.9 < t_last < 4.2 and 5.0 < t_back < 7.0
-        # the drive disables the torque within its 50 ms watchdog (plus a period)
+        # the drive disables the torque within its 50 ms watchdog
         idle = (t > t_last) & (t < t_back)
         zero = t[idle & (r.applied_nm == 0.0)]
         assert zero.size
@@ -67,7 +67,8 @@ def test_killed_controller_leaves_the_plant_safe_and_a_restart_resumes(tmp_path)
               f' ms after the last command; restarted controller commands after '
               f'{t_back - t_last:.3f} s; max |nozzle| '
               f'{np.degrees(np.max(np.abs(r.state[:, 2]))):.2f} deg')
-        assert zero.min() - t_last <= 0.05 + 0.002, zero.min() - t_last
+        # watchdog timeout + the command's latency (stamp to arrival) + one plant period
+        assert zero.min() - t_last <= 0.05 + 0.005, zero.min() - t_last
         assert np.all(r.applied_nm[idle & (t >= zero.min())] == 0.0)
         # the nozzle never passes its limit, and tracking comes back after the restart
         assert np.max(np.abs(r.state[:, 2])) <= r.nozzle_limit_rad
