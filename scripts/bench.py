@@ -40,8 +40,11 @@ def offline(repeats: int) -> dict:
     out = {'sim_20s_two_channels_s': min(walls), 'sim_runs_s': walls,
            'real_time_factor': 20.0 / min(walls)}
     run = result.channels['pitch']
-    samples = [SensorSample(t, m, n) for t, (m, n) in zip(run.t, run.measured)]
-    refs = [tuple(r) for r in run.ref]
+    # the recorded inputs as Python floats, as the loop and the nodes give them (numpy
+    # scalars would make the arithmetic twice as slow)
+    samples = [SensorSample(float(t), float(m), float(n)) for t, (m, n) in
+               zip(run.t, run.measured)]
+    refs = [tuple(float(v) for v in r) for r in run.ref]
     cfg = sc.channels['pitch']
     for label, make in (('law_us_per_channel_step',
                          lambda: SlidingModeController(cfg.actuator, cfg.smc, 1e-3)),

@@ -113,6 +113,9 @@ class ChannelPlant:
         self._upper = params.deadzone_upper_nm
         self._lower = params.deadzone_lower_nm
         self._has_deadzone = self._upper > 0.0 or self._lower < 0.0
+        d = self.derived    # Tl = tl_m th_m - tl_n th_n                                 (11)
+        self._tl_m = d.H * params.shaft_stiffness_n_per_m * d.Hm
+        self._tl_n = d.H * params.shaft_stiffness_n_per_m * d.H
         # exact discretisations of every region for dt, dt/2, ..., dt/substeps
         self._finest = max(1, math.ceil(math.log2(substeps)))
         self._levels = [[self._discretise(r, dt / (1 << j)) for r in range(9)]
@@ -199,7 +202,10 @@ class ChannelPlant:
     def _zone(self, x: list[float]) -> int:
         if not self._has_deadzone:
             return _ZONE_UPPER if self._upper == 0.0 else _ZONE_GAP
-        tl = self.shaft_torque_nm(x)
+        return self._zone_of(self._tl_m * x[0] - self._tl_n * x[2])
+
+    def _zone_of(self, tl: float) -> int:
+        """Dead-zone region of a shaft torque Tl (eq. 4)."""
         if tl >= self._upper:
             return _ZONE_UPPER
         if tl <= self._lower:
@@ -233,7 +239,7 @@ class ChannelPlant:
         x0, x1, x2, x3 = x
         th_m = p0[0] * x0 + p0[1] * x1 + p0[2] * x2 + p0[3] * x3 + g0[0] * u + g0[1] * w + g0[2]
         th_n = p2[0] * x0 + p2[1] * x1 + p2[2] * x2 + p2[3] * x3 + g2[0] * u + g2[1] * w + g2[2]
-        return self._zone((th_m, 0.0, th_n, 0.0))
+        return self._zone_of(self._tl_m * th_m - self._tl_n * th_n)
 
     def _enforce_stop(self, x: list[float]) -> list[float]:
         """Inelastic hard stop: the nozzle never passes +-limit, and rests exactly on it."""

@@ -12,6 +12,7 @@ HIL run:
 
 from __future__ import annotations
 
+import gc
 import math
 import time as _time
 import warnings
@@ -221,31 +222,41 @@ def simulate(configs: dict[str, ChannelConfig], *, controller: str = 'smc',
     inner = {name: [] for name in names}
     adapt = {name: [] for name in names}
     diverged = ''
-    wall0 = _time.perf_counter()
-    steps = list(zip(names, loops, ctrls, profiles, range(len(names))))
-    step_ns = period_ns(T)
-    for k in range(n):
-        t = k * step_ns * 1e-9
-        for name, loop, ctrl, profile, c in steps:
-            if k % ap_every == 0:
-                ctrl.set_reference(profile(t))
-            y = loop.measure()
-            x = loop.plant.x
-            out = ctrl.step(y)
-            ref = ctrl.last_reference
-            applied = loop.advance(out.torque_nm)
-            rows[name].append((t, ref[0], ref[1], ref[2], x[0], x[1], x[2], x[3],
-                               y.motor_angle_rad, y.nozzle_angle_rad, out.torque_nm, applied,
-                               loop.disturbance_nm, loop.plant.at_stop))
-            inner[name].append(out.internals)
-            if record_adaptive:
-                adapt[name].append(ctrl.adaptive_parameters)
-            xs = loop.plant.x
-            if not math.isfinite(xs[0] + xs[1] + xs[2] + xs[3]):
-                diverged = f'{name}: state not finite at t = {t:.6f} s'
-        if diverged:
-            break
-    wall = _time.perf_counter() - wall0
+    # The loop makes no reference cycles; the cyclic collector would only walk the growing
+    # histories again and again (a tenth of the run time), so it waits until the end.
+    gc_was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        wall0 = _time.perf_counter()
+        steps = [(name, loop, loop.plant, ctrl, profile, rows[name].append,
+                  inner[name].append, adapt[name].append)
+                 for name, loop, ctrl, profile in zip(names, loops, ctrls, profiles)]
+        step_ns = period_ns(T)
+        for k in range(n):
+            t = k * step_ns * 1e-9
+            for name, loop, plant, ctrl, profile, row, internal, adaptive in steps:
+                if k % ap_every == 0:
+                    ctrl.set_reference(profile(t))
+                y = loop.measure()
+                x = plant.x
+                out = ctrl.step(y)
+                ref = ctrl.last_reference
+                applied = loop.advance(out.torque_nm)
+                row((t, ref[0], ref[1], ref[2], x[0], x[1], x[2], x[3], y.motor_angle_rad,
+                     y.nozzle_angle_rad, out.torque_nm, applied, loop.disturbance_nm,
+                     plant.at_stop))
+                internal(out.internals)
+                if record_adaptive:
+                    adaptive(ctrl.adaptive_parameters)
+                xs = plant.x
+                if not math.isfinite(xs[0] + xs[1] + xs[2] + xs[3]):
+                    diverged = f'{name}: state not finite at t = {t:.6f} s'
+            if diverged:
+                break
+        wall = _time.perf_counter() - wall0
+    finally:
+        if gc_was_enabled:
+            gc.enable()
     channels = {}
     for c, name in enumerate(names):
         cfg = configs[name]
