@@ -153,3 +153,24 @@ def test_nozzle_and_torque_stay_within_limits_for_random_references(
     assert np.max(np.abs(r.state[:, 2])) <= r.nozzle_limit_rad
     assert np.max(np.abs(r.applied_nm)) <= r.torque_limit_nm
     assert np.all(np.isfinite(r.state))
+
+
+def test_stale_reference_is_replaced_by_a_hold():
+    """A reference older than supervisor.reference_timeout_s (0.5 s) is not extrapolated on:
+    the controller holds the nozzle where the reference last was."""
+    from tvc_core.reference import ReferenceSample
+    from tvc_core.sensors import SensorSample
+    from tvc_core.supervisor import ChannelController
+    cfg = scenario('sine').channels['pitch']
+    cc = ChannelController('smc', cfg, 1e-3)
+    cc.set_reference(ReferenceSample(0.0, 0.01, 0.1, 0.0))
+    assert cc.reference_at(0.2) == pytest.approx((0.03, 0.1, 0.0))
+    held = cc.reference_at(2.0)
+    assert held[1] == 0.0 and held[2] == 0.0
+    assert held[0] == pytest.approx(0.01 + 0.1 * 0.5)      # where it was at the timeout
+    assert cc.reference_at(5.0)[0] == held[0]
+    assert 'stale' in cc.reference_problem
+    out = cc.step(SensorSample(5.0, 0.0, 0.0))
+    assert math.isfinite(out.torque_nm)
+    cc.set_reference(ReferenceSample(5.0, -0.02))             # a fresh one takes over
+    assert cc.reference_at(5.01)[0] == pytest.approx(-0.02)
