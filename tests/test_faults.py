@@ -138,20 +138,29 @@ class Rig:
         return fut.result()
 
 
+# The rig publishes from this test process, which a busy machine can stall for tens of
+# milliseconds; the sensor timeout is therefore 100 periods here (20 by default) so that only
+# the tests that silence the sensors on purpose see it expire.
+TIMEOUT_PERIODS = 100
+
+
 def controller(ctx, **params):
     from tvc_controller_node.controller_node import ControllerNode
-    overrides = [Parameter('auto_arm', value=True)] + [Parameter(k, value=v)
-                                                       for k, v in params.items()]
+    params = {'auto_arm': True, 'pitch.supervisor.sensor_timeout_periods': TIMEOUT_PERIODS,
+              'yaw.supervisor.sensor_timeout_periods': TIMEOUT_PERIODS, **params}
+    overrides = [Parameter(k, value=v) for k, v in params.items()]
     return Rig(ctx, ControllerNode(context=ctx, parameter_overrides=overrides))
 
 
 @pytest.fixture
 def armed(ctx):
     rig = controller(ctx)
-    rig.run(0.3)
-    assert rig.channel('pitch').state == 'armed', rig.channel('pitch').reason
-    yield rig
-    rig.close()
+    try:
+        rig.run(0.3)
+        assert rig.channel('pitch').state == 'armed', rig.channel('pitch').reason
+        yield rig
+    finally:
+        rig.close()
 
 
 def measured(fault, **values):
@@ -180,8 +189,7 @@ def test_starts_disarmed_and_arms_on_fresh_samples_with_a_reference(ctx):
 
 
 def test_without_auto_arm_only_the_service_arms(ctx):
-    from tvc_controller_node.controller_node import ControllerNode
-    rig = Rig(ctx, ControllerNode(context=ctx))
+    rig = controller(ctx, auto_arm=False)
     try:
         rig.run(0.3)
         assert rig.channel().state == 'disarmed'
@@ -200,12 +208,13 @@ def test_silent_sensors_give_zero_torque_within_the_timeout(armed):
     rig.run(0.2, ref=0.02)                  # a 0.02 rad error: the law commands torque
     assert any(abs(e[0]) > 1e-3 for _, _, e in rig.commands[-20:])
     t_last = time.monotonic()
-    rig.spin(0.2)                           # the drive goes quiet
+    rig.spin(0.3)                           # the drive goes quiet
     zero = [t for t, e in torques_after(rig, t_last) if e == [0.0, 0.0]]
     assert zero, 'no zero-torque command after the sensors stopped'
-    timeout = 20e-3                         # supervisor.sensor_timeout_periods x 1 ms
-    measured('sensors silent', time_to_zero_torque_ms=round((zero[0] - t_last) * 1e3, 1))
-    assert zero[0] - t_last < timeout + 0.015
+    timeout = TIMEOUT_PERIODS * 1e-3        # supervisor.sensor_timeout_periods x 1 ms
+    measured('sensors silent', time_to_zero_torque_ms=round((zero[0] - t_last) * 1e3, 1),
+             timeout_ms=timeout * 1e3)
+    assert timeout - 0.002 < zero[0] - t_last < timeout + 0.015
     assert all(e == [0.0, 0.0] for t, e in torques_after(rig, zero[0]))
     assert rig.channel().state == 'fault' and 'stale' in rig.channel().reason
     rig.spin(0.6)

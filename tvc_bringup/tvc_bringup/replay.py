@@ -37,16 +37,19 @@ def _qos(profile_yaml: str):
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
     try:
         profiles = yaml.safe_load(profile_yaml) or []
-        first = profiles[0] if profiles else {}
     except (ValueError, yaml.YAMLError, IndexError, TypeError, KeyError):
-        first = {}
-    if not isinstance(first, dict):           # a damaged profile string: the defaults
-        first = {}
-    rel = str(first.get('reliability', 'reliable'))
-    dur = str(first.get('durability', 'volatile'))
-    reliable = rel not in ('best_effort', '2')
+        profiles = []
+    if not isinstance(profiles, list):
+        profiles = []
+    profiles = [p for p in profiles if isinstance(p, dict)] or [{}]   # damaged: defaults
+    # of several recorded publishers, offer the strongest policies: a reliable publisher
+    # serves reliable and best-effort subscribers alike, transient-local serves volatile ones
+    reliable = any(str(p.get('reliability', 'reliable')) not in ('best_effort', '2')
+                   for p in profiles)
+    latched = any(str(p.get('durability', 'volatile')) in ('transient_local', '1')
+                  for p in profiles)
     try:
-        depth = max(10, int(first.get('depth', 10) or 10))
+        depth = max([10] + [int(p.get('depth', 10) or 10) for p in profiles])
     except (TypeError, ValueError):
         depth = 10
     # a reliable topic keeps everything until acknowledged: a sample the transport drops is
@@ -56,8 +59,7 @@ def _qos(profile_yaml: str):
         history=HistoryPolicy.KEEP_ALL if reliable else HistoryPolicy.KEEP_LAST,
         depth=depth,
         reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL if dur in ('transient_local', '1')
-        else DurabilityPolicy.VOLATILE)
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
 
 
 def _message_class(info):
