@@ -95,6 +95,11 @@ def ros(duration: float) -> dict:
                 cpu = timing.get(node, {}).get('cpu_s')
                 if cpu is not None:
                     entry[f'cpu_{node}_pct'] = 100.0 * cpu / max(span, 1e-9)
+            w = timing.get('scenario', {})
+            if w:
+                entry.update({'scenario_rate_hz': w.get('rate_hz'),
+                              'scenario_longest_gap_ms': w.get('longest_gap_ms'),
+                              'scenario_gaps_over_5_ms': w.get('gaps_over_5_ms')})
             c = timing.get('controller', {})
             entry.update({k: c.get(k) for k in (
                 'mean_rate_hz', 'rate_error_pct', 'deadline_misses', 'period_p50_us',

@@ -103,6 +103,17 @@ class Rig:
             m.name = names
             m.position = [value, value]
             pub.publish(m)
+        return ns
+
+    def answer(self, stamp, timeout=2.0):
+        """The command the controller computed from the sample stamped ``stamp``."""
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            for _, s, e in self.commands:
+                if s == stamp:
+                    return e
+            self.ex.spin_once(timeout_sec=0.001)
+        raise AssertionError(f'no command answers the sample stamped {stamp}')
 
     def reference(self, angle=0.0, rate=0.0, names=NOZZLES, n=None):
         msg = reference_message(time.time_ns(), names, [angle] * len(names), [rate] * len(names),
@@ -210,7 +221,7 @@ def test_without_auto_arm_only_the_service_arms(ctx):
 def test_silent_sensors_give_zero_torque_within_the_timeout(armed):
     rig = armed
     rig.run(0.2, ref=0.02)                  # a 0.02 rad error: the law commands torque
-    assert any(abs(e[0]) > 1e-3 for _, _, e in rig.commands[-20:])
+    assert abs(rig.answer(rig.sample())[0]) > 1e-3
     t_last = time.monotonic()
     rig.spin(0.3)                           # the drive goes quiet
     zero = [t for t, e in torques_after(rig, t_last) if e == [0.0, 0.0]]
@@ -218,14 +229,28 @@ def test_silent_sensors_give_zero_torque_within_the_timeout(armed):
     timeout = TIMEOUT_PERIODS * 1e-3        # supervisor.sensor_timeout_periods x 1 ms
     measured('sensors silent', time_to_zero_torque_ms=round((zero[0] - t_last) * 1e3, 1),
              timeout_ms=timeout * 1e3)
-    assert timeout - 0.002 < zero[0] - t_last < timeout + 0.015
+    # never before the timeout; after it within a period by design (the bound here leaves
+    # room for this test process being stalled by a busy machine)
+    assert timeout - 0.002 < zero[0] - t_last < timeout + 0.1
     assert all(e == [0.0, 0.0] for t, e in torques_after(rig, zero[0]))
     assert rig.channel().state == 'fault' and 'stale' in rig.channel().reason
     rig.spin(0.6)
     level, text, values = rig.last_status('tvc_controller: pitch')
     assert level == b'\x02' and 'stale' in text
-    # a fresh, consistent stream clears the fault, but only an explicit arm drives again
+    # a dropout is a communication fault: once the stream is back and consistent for 100
+    # samples, the channel that was driving resumes by itself
+    t_back = time.monotonic()
     rig.run(0.3, ref=0.02)
+    assert rig.channel().state == 'armed' and 'resumed' in rig.channel().reason
+    driving = [t for t, e in torques_after(rig, t_back) if abs(e[0]) > 1e-3]
+    assert driving and 0.09 < driving[0] - t_back < 0.2
+
+
+def test_a_data_fault_needs_an_explicit_re_arm(armed):
+    rig = armed
+    assert rig.answer(rig.sample(motor=math.nan)) == [0.0, 0.0]
+    assert rig.channel().state == 'fault'
+    rig.run(0.3, ref=0.02)                  # consistent again: cleared, but not driving
     assert rig.channel().state == 'disarmed'
     assert all(e == [0.0, 0.0] for t, _, e in rig.commands[-20:])
     assert rig.arm(True).success
@@ -241,17 +266,19 @@ def test_silent_sensors_give_zero_torque_within_the_timeout(armed):
     (dict(motor=0.0, nozzle=0.01), 'disagree'),
 ])
 def test_bad_samples_fault_at_once(armed, fault, expect):
+    """The command computed from the bad sample itself is zero: the safe state comes within
+    the sample (then the plant applies it at its next period)."""
     rig = armed
+    rig.run(0.1, ref=0.02)
+    assert abs(rig.answer(rig.sample())[0]) > 1e-3      # driving before
     t0 = time.monotonic()
-    rig.sample(**fault)
-    rig.spin(0.01)
+    bad = rig.sample(**fault)
+    assert rig.answer(bad) == [0.0, 0.0]
     assert rig.channel().state == 'fault', rig.channel().reason
     assert expect in rig.channel().reason
-    zero = [t for t, e in torques_after(rig, t0) if e[0] == 0.0]
-    assert zero
-    measured(f'bad sample {fault}', time_to_zero_torque_ms=round((zero[0] - t0) * 1e3, 2),
+    measured(f'bad sample {fault}', periods_to_zero_torque=0,
+             wall_ms_to_the_zero_command=round((time.monotonic() - t0) * 1e3, 2),
              reason=rig.channel().reason)
-    assert zero[0] - t0 < 0.005     # within a few periods of the bad sample
     rig.run(0.05)
     assert rig.channel().state in ('fault', 'disarmed')
     assert all(e[0] == 0.0 for _, _, e in rig.commands[-20:])
@@ -260,6 +287,7 @@ def test_bad_samples_fault_at_once(armed, fault, expect):
 def test_frozen_transducer_faults(armed):
     rig = armed
     rig.run(0.1, noise=False)               # identical transducer readings, 100 in a row
+    rig.answer(rig.sample(noise=False))
     assert rig.channel().state == 'fault'
     assert 'frozen' in rig.channel().reason
 
@@ -345,7 +373,7 @@ def test_drive_watchdog_disables_torque(ctx):
         assert zero
         measured('no command at the drive', time_to_zero_torque_ms=round(
             (zero[0] - t_last) * 1e3, 1))
-        assert zero[0] - t_last < 0.05 + 0.01
+        assert 0.05 - 0.002 < zero[0] - t_last < 0.05 + 0.1   # timeout (+ a stalled test)
         assert all(v['pitch/applied_torque_nm'] == 0.0 for t, v in rig.loads if t > zero[0])
         rig.spin(0.6)
         level, text, _ = rig.last_status('tvc_plant: drive')

@@ -22,6 +22,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 import yaml
@@ -148,6 +149,43 @@ class Bringup:
             return ''
 
 
+def arm_controller(deadline_s: float, alive=lambda: True) -> str:
+    """Call /tvc_controller/arm until it succeeds (the sensors must be live) or time runs out;
+    '' on success, else the last refusal. Runs its own rclpy context."""
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+    from std_srvs.srv import SetBool
+    from tvc_ros.runner import ros_environment
+    ros_environment()
+    ctx = rclpy.Context()
+    # tvc hil keeps its own SIGINT/SIGTERM handlers (it stops the children in order)
+    rclpy.init(context=ctx, signal_handler_options=SignalHandlerOptions.NO)
+    node = rclpy.create_node('_tvc_hil_arm', context=ctx, enable_rosout=False,
+                             start_parameter_services=False)
+    from rclpy.executors import SingleThreadedExecutor
+    executor = SingleThreadedExecutor(context=ctx)
+    executor.add_node(node)
+    reason = 'the controller offers no /tvc_controller/arm service'
+    try:
+        client = node.create_client(SetBool, '/tvc_controller/arm')
+        end = time.monotonic() + deadline_s
+        while time.monotonic() < end and alive():
+            if not client.wait_for_service(timeout_sec=0.2):
+                continue
+            future = client.call_async(SetBool.Request(data=True))
+            executor.spin_until_future_complete(future, timeout_sec=2.0)
+            result = future.result()
+            if result is not None and result.success:
+                return ''
+            reason = result.message if result is not None else 'no answer'
+            time.sleep(0.2)
+        return reason
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+
+
 def wait_for_file(path: str, timeout_s: float, procs: list[subprocess.Popen]) -> bool:
     end = time.monotonic() + timeout_s
     while time.monotonic() < end:
@@ -251,8 +289,10 @@ def run_hil(args) -> int:
         common = {'clock_mode': args.clock, 'rate_hz': args.rate}
         rt = {} if lockstep or args.rt_priority <= 0 else \
             {'TVC_RT_PRIORITY': str(args.rt_priority)}
+        # lockstep: armed by its first consistent sample, i.e. at step 0 as in tvc sim;
+        # realtime: armed by this bring-up once the sensors are live (arm_controller below)
         b.start('tvc_controller', node_parameters('tvc_controller', channels, {
-            **common, 'controller': args.controller, 'auto_arm': True,
+            **common, 'controller': args.controller, 'auto_arm': lockstep,
             'lockstep_reference_period_s': 1.0 / args.autopilot_rate,
             'stats_file': stats['tvc_controller'], **sim_time}), rt)
         b.start('tvc_autopilot', node_parameters('tvc_autopilot', channels, {
@@ -277,11 +317,19 @@ def run_hil(args) -> int:
             if plant.poll() not in (None, 0):
                 raise UserError(f'the plant failed: {b.log_tail("tvc_plant")}')
         else:
+            # arm once everything is up and the sensors are live, before scenario time 0
+            left = (epoch_ns - time.time_ns()) * 1e-9
+            if left > 1.0:
+                time.sleep(left - 1.0)
+            why = arm_controller(max(5.0, left), lambda: all(b.alive(n) for n in NODES))
+            if why:
+                raise UserError(f'the controller could not be armed: {why}')
             end_ns = epoch_ns + int((duration + 0.3) * 1e9)
             down = set()                      # nodes a --fault took down on purpose
             controller_params = node_parameters('tvc_controller', channels, {
-                **common, 'controller': args.controller, 'auto_arm': True,
+                **common, 'controller': args.controller, 'auto_arm': False,
                 'stats_file': stats['tvc_controller']})
+            rearm = None
             pending = list(faults)
             while time.time_ns() < end_ns and stopping['signal'] is None:
                 now_s = (time.time_ns() - epoch_ns) * 1e-9
@@ -296,9 +344,12 @@ def run_hil(args) -> int:
                     elif verb == 'stop':
                         b.stop(name)
                         down.add(name)
-                    else:                     # restart (only the controller)
+                    else:                     # restart (only the controller), then arm it
                         b.start(name, controller_params, rt)
                         down.discard(name)
+                        rearm = threading.Thread(target=arm_controller, args=(30.0,),
+                                                 daemon=True)
+                        rearm.start()
                     notes.append(f'fault injected: {kind} at t = {now_s:.3f} s')
                 for n in NODES:
                     if n not in down and not b.alive(n):
@@ -317,6 +368,8 @@ def run_hil(args) -> int:
     obj = run_report(run_dir)
     chans = obj.pop('_channels')
     obj['timing'] = timing_summary(stats, args.rate)
+    if not lockstep:
+        obj['timing']['scenario'] = window_timing(run_dir, epoch_ns, duration, args.rate)
     obj['warnings'] = obj.get('warnings', []) + notes
     obj['run_dir'] = run_dir
     from tvc_core.plots import save_figures
@@ -338,6 +391,27 @@ def run_hil(args) -> int:
             print(f'recorder {r.get("messages")} messages, {r.get("drops")} dropped')
         print(f'run directory {run_dir}')
     return status
+
+
+def window_timing(run_dir: str, epoch_ns: int, duration: float, rate_hz: float) -> dict:
+    """Timing over the scenario window [0, duration] from the bag itself: how many commands
+    the controller sent (one per tick: new or held), and the longest gap between them."""
+    import numpy as np
+    from tvc_core.bag import BagError, BagReader
+    try:
+        reader = BagReader(run_dir)
+        t = np.array([m.log_time_ns for m in reader.messages('/tvc/motor/torque_command')])
+    except BagError as exc:
+        return {'error': str(exc)}
+    end = epoch_ns + int(duration * 1e9)
+    t = np.sort(t[(t >= epoch_ns) & (t <= end)])
+    if len(t) < 2:
+        return {'commands': int(len(t))}
+    gaps = np.diff(t) * 1e-6
+    return {'commands': int(len(t)), 'rate_hz': _r(len(t) / duration),
+            'rate_error_pct': _r(100.0 * (len(t) / duration - rate_hz) / rate_hz, 3),
+            'longest_gap_ms': _r(float(gaps.max()), 2),
+            'gaps_over_5_ms': int(np.sum(gaps > 5.0))}
 
 
 def _r(v, digits=4):

@@ -56,7 +56,7 @@ tvc_controller:
         integral_limit_nm: 0.3
         integral_band_rad: 0.00017453292519943296
       supervisor:
-        sensor_timeout_periods: 20
+        sensor_timeout_periods: 50
         reference_timeout_s: 0.5
         max_reference_rate_rad_s: 1.0
         max_reference_accel_rad_s2: 100.0
@@ -124,7 +124,7 @@ tvc_controller:
         integral_limit_nm: 0.3
         integral_band_rad: 0.00017453292519943296
       supervisor:
-        sensor_timeout_periods: 20
+        sensor_timeout_periods: 50
         reference_timeout_s: 0.5
         max_reference_rate_rad_s: 1.0
         max_reference_accel_rad_s2: 100.0

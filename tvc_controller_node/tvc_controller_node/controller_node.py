@@ -62,6 +62,8 @@ def _desc(text: str, read_only: bool = True) -> ParameterDescriptor:
 class ControllerNode(Node):
     """Both channels' controllers, supervisors and arming."""
 
+    MAX_SAMPLES_PER_TICK = 10     # realtime: at most this many queued samples per period
+
     def __init__(self, defaults: dict[str, ChannelConfig] | None = None, **node_kwargs) -> None:
         super().__init__('tvc_controller', **node_kwargs)
         self.done = Future()
@@ -147,6 +149,7 @@ class ControllerNode(Node):
         self.steps = 0
         self.held = 0                 # realtime ticks without a new sample
         self.arrival = {'motor': None, 'nozzle': None}   # monotonic time of the newest sample
+        self.newest = {'motor': None, 'nozzle': None}    # its stamp
         self.last_stamp = None
         self.last_cmd = None
         self.states = [cc.state for cc in self.channels]
@@ -174,15 +177,15 @@ class ControllerNode(Node):
         if self.lockstep:
             store[stamp] = (pos, vel)
             return stamp
-        last = next(iter(store), None)
-        if last is not None and stamp < last:
+        newest = self.newest[which]
+        if newest is not None and stamp < newest:
             self.rejected[which] += 1
-            self._problem(which, f'stamp went back by {(last - stamp) * 1e-6:.3f} ms; '
+            self._problem(which, f'stamp went back by {(newest - stamp) * 1e-6:.3f} ms; '
                           'sample dropped')
             return None
-        if stamp != last:
+        if stamp != newest:
             self.arrival[which] = time.monotonic()     # a new sample, not a repeat
-        store.clear()
+            self.newest[which] = stamp
         store[stamp] = (pos, vel)
         return stamp
 
@@ -241,7 +244,7 @@ class ControllerNode(Node):
         return response
 
     # ---- control -------------------------------------------------------------------------------
-    def _control(self, stamp: int) -> JointState:
+    def _control(self, stamp: int, publish_command: bool = True) -> JointState:
         t0 = time.perf_counter()
         t = stamp * 1e-9
         mpos, mvel = self.motor[stamp]
@@ -256,7 +259,8 @@ class ControllerNode(Node):
             values.extend(rho if len(rho) == self.rho_count else [math.nan] * self.rho_count)
         self._log_states()
         cmd = self.msg_cmd.fill(stamp, effort=torques)
-        self.pub_cmd.publish(cmd)
+        if publish_command:
+            self.pub_cmd.publish(cmd)
         self.pub_state.publish(self.msg_state.fill_values(stamp, values))
         self.steps += 1
         self.stats.work(time.perf_counter() - t0)
@@ -279,8 +283,6 @@ class ControllerNode(Node):
         for msg, _ in self.poll_nozzle.take():
             self._sensor(msg, 'nozzle', self.nozzle_names, self.nozzle)
         now_ns = self.get_clock().now().nanoseconds
-        stamp = next(iter(self.motor), None)
-        nstamp = next(iter(self.nozzle), None)
         timeout_s = self.channels[0].cfg.supervisor.sensor_timeout_periods * self.T
         # staleness counts from when a new sample last arrived (stamps may be wrong too)
         ages = [time.monotonic() - self.arrival[w] if self.arrival[w] is not None else None
@@ -293,23 +295,35 @@ class ControllerNode(Node):
                 if started or cc.state == ARMED:
                     what = ', '.join(f'{w} {"never" if a is None else f"{a * 1e3:.1f} ms ago"}'
                                      for w, a in zip(('motor', 'nozzle'), ages))
-                    cc.fault(f'sensor samples stale (last new: {what})', now_ns * 1e-9)
+                    cc.dropout(f'sensor samples stale (last new: {what})', now_ns * 1e-9)
             self._log_states()
             torques = [0.0] * len(self.channels)
             self.pub_cmd.publish(self.msg_cmd.fill(now_ns, effort=torques))
             return
-        if stamp == self.last_stamp:
+        # every new sample, oldest first: the law sees the plant's regular sample stream
+        # whatever the phase between the two 1 kHz timers; only the newest command goes out
+        new = sorted(st for st in self.motor if self.last_stamp is None or st > self.last_stamp)
+        new = new[-self.MAX_SAMPLES_PER_TICK:]
+        if not new:
             # no new sample this period: hold the last command rather than run the law twice
             # on one measurement (the staleness check above bounds how long)
             self.held += 1
             if self.last_cmd is not None:
                 self.pub_cmd.publish(self.last_cmd)
             return
-        if nstamp != stamp:     # both topics of one plant step carry the same stamp
-            self.nozzle = {stamp: self.nozzle[nstamp]}
-        self.last_stamp = stamp
-        self.last_cmd = self._control(stamp)
-        self.stats.latency(max(0.0, (self.get_clock().now().nanoseconds - stamp) * 1e-9))
+        for i, st in enumerate(new):
+            if st not in self.nozzle:
+                # the contract gives both sensors of a sample one stamp; a drive that does
+                # not is paired with its newest transducer sample up to then
+                older = [n for n in self.nozzle if n <= st]
+                self.nozzle[st] = self.nozzle[max(older) if older else max(self.nozzle)]
+            cmd = self._control(st, publish_command=i == len(new) - 1)
+        self.last_stamp = new[-1]
+        self.last_cmd = cmd
+        self.motor = {new[-1]: self.motor[new[-1]]}
+        self.nozzle = {n: v for n, v in self.nozzle.items() if n >= new[-1]} or \
+            {new[-1]: self.nozzle[new[-1]]}
+        self.stats.latency(max(0.0, (self.get_clock().now().nanoseconds - new[-1]) * 1e-9))
 
     def _lockstep_try(self, stamp: int) -> None:
         if self.last_answered is not None and stamp <= self.last_answered[0]:

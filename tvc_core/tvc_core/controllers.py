@@ -168,6 +168,12 @@ class SlidingModeController:
         self.friction = 0.0
         self.last_torque = 0.0
 
+    def resync(self) -> None:
+        """Start the estimates again from the next sample (after a dropout); keep what the
+        adaptive laws have learnt."""
+        self.observer.reset()
+        self.deflection = None
+
     def update(self, y: SensorSample, ref: tuple[float, float, float]) -> ControlOutput:
         g, d = self.g, self.d
         H, Hm, N = d.H, d.Hm, d.N
@@ -280,6 +286,9 @@ class PaperLiteralController:
         self.prev = None
         self.last_torque = 0.0
 
+    def resync(self) -> None:
+        self.prev = None
+
     def update(self, y: SensorSample, ref: tuple[float, float, float]) -> ControlOutput:
         gn, d = self.gn, self.d
         H, Hm, T = d.H, d.Hm, self.T
@@ -349,6 +358,11 @@ class PidController:
         self.integral = 0.0
         self.deflection = None
         self.last_torque = 0.0
+
+    def resync(self) -> None:
+        """Estimates from the next sample again; the integral is kept."""
+        self.observer.reset()
+        self.deflection = None
 
     def update(self, y: SensorSample, ref: tuple[float, float, float]) -> ControlOutput:
         d, gn = self.d, self.gn

@@ -48,7 +48,9 @@ class QosSpec:
 
 
 SENSOR_DATA = QosSpec('best_effort', 'volatile', 5)        # rclpy qos_profile_sensor_data
-RELIABLE = QosSpec('reliable', 'volatile', 10)
+# reliable topics keep 1 s of history at 1 kHz: a sample a stalled receiver missed is still
+# there to be repaired when the next heartbeat (50 ms, fastdds.xml) asks for it
+RELIABLE = QosSpec('reliable', 'volatile', 1000)
 LATCHED = QosSpec('reliable', 'transient_local', 1)
 
 

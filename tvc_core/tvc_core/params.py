@@ -193,7 +193,7 @@ class ReferenceParams:
 class SupervisorParams:
     """Fault detection of the controller: when to stop trusting its inputs (issue #4)."""
 
-    sensor_timeout_periods: int = _p(20, 'periods', 'controller periods without a fresh sensor '
+    sensor_timeout_periods: int = _p(50, 'periods', 'controller periods without a fresh sensor '
                                      'sample before the safe state', 1, 10000)
     reference_timeout_s: float = _p(0.5, 's', 'age of the last valid reference after which the '
                                     'controller holds the nozzle where it is', 0.0, 60.0,

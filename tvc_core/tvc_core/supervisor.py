@@ -13,7 +13,9 @@ so the offline run and the ROS run take the same decisions:
   drive's safe state (with a suspect sensor nothing can be held reliably; the nozzle coasts to
   rest on its friction). FAULT clears to DISARMED after ``rearm_samples`` consistent samples,
   and only an explicit :meth:`arm` drives again. ``auto_arm`` arms once, on the first
-  consistent sample with a valid reference (what the bring-up asks for).
+  consistent sample with a valid reference (what the bring-up asks for). A dropout (the samples
+  stop coming, :meth:`ChannelController.dropout`) is treated as a communication fault: zero
+  torque at once, and a channel that was driving resumes by itself on a consistent stream.
 """
 
 from __future__ import annotations
@@ -115,6 +117,7 @@ class ChannelController:
         self.state = DISARMED
         self.reason = 'not armed yet'
         self.healthy = 0
+        self.resume = False               # re-arm by itself when the fault clears (dropout)
         self.reference: ReferenceSample | None = None
         self.hold: ReferenceSample | None = None
         self.faults = 0
@@ -162,7 +165,7 @@ class ChannelController:
         self.auto_arm = False            # a disarm holds until an explicit arm
 
     def fault(self, reason: str, t: float) -> None:
-        """Enter the safe state (zero torque) now."""
+        """Enter the safe state (zero torque) now; only an explicit arm drives again."""
         if self.state != FAULT:
             self.faults += 1
             self.fault_time_s = t
@@ -170,7 +173,17 @@ class ChannelController:
         self.state = FAULT
         self.reason = reason
         self.healthy = 0
-        self.auto_arm = False            # after a fault only an explicit arm drives again
+        self.resume = False
+        self.auto_arm = False
+
+    def dropout(self, reason: str, t: float) -> None:
+        """The samples stopped coming: the safe state now, as for a fault, but a channel that
+        was driving resumes by itself once the stream is back and consistent for
+        ``rearm_samples`` samples -- as a drive resets a communication fault. Silence is no
+        evidence against the sensors; bad data (:meth:`fault`) is."""
+        was_armed = self.state == ARMED or (self.state == FAULT and self.resume)
+        self.fault(reason, t)
+        self.resume = was_armed
 
     # ---- one sample ----------------------------------------------------------------------------
     def reference_at(self, t: float) -> tuple[float, float, float]:
@@ -197,8 +210,13 @@ class ChannelController:
         elif self.state == FAULT:
             self.healthy += 1
             if self.healthy >= self.rearm_samples:
-                self.state = DISARMED
-                self.reason = 'fault cleared: consistent stream; re-arm to drive'
+                if self.resume:
+                    self.ctrl.resync()
+                    self.state = ARMED
+                    self.reason = 'resumed after a sensor dropout: consistent stream'
+                else:
+                    self.state = DISARMED
+                    self.reason = 'fault cleared: consistent stream; re-arm to drive'
         if self.state == DISARMED and self.auto_arm and self.reference is not None:
             self.arm()
         self.last_reference = ref = self.reference_at(y.stamp_s)
