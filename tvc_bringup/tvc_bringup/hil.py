@@ -317,11 +317,21 @@ def run_hil(args) -> int:
             if plant.poll() not in (None, 0):
                 raise UserError(f'the plant failed: {b.log_tail("tvc_plant")}')
         else:
-            # arm once everything is up and the sensors are live, before scenario time 0
-            left = (epoch_ns - time.time_ns()) * 1e-9
-            if left > 1.0:
-                time.sleep(left - 1.0)
-            why = arm_controller(max(5.0, left), lambda: all(b.alive(n) for n in NODES))
+            # arm as soon as the sensors are live and a reference is in, and before scenario
+            # time 0 (the attempts start now: discovery alone takes a second or so)
+            armed = {}
+
+            def arm():
+                armed['why'] = arm_controller(max(10.0, args.startup + 5.0),
+                                              lambda: all(b.alive(n) for n in NODES))
+            arming = threading.Thread(target=arm, daemon=True)
+            arming.start()
+            arming.join(max(0.0, (epoch_ns - time.time_ns()) * 1e-9))
+            if arming.is_alive():
+                arming.join(10.0)
+                notes.append('the controller was armed only after scenario time 0; raise '
+                             '--startup')
+            why = armed.get('why', 'no answer from /tvc_controller/arm')
             if why:
                 raise UserError(f'the controller could not be armed: {why}')
             end_ns = epoch_ns + int((duration + 0.3) * 1e9)
@@ -395,12 +405,14 @@ def run_hil(args) -> int:
 
 def window_timing(run_dir: str, epoch_ns: int, duration: float, rate_hz: float) -> dict:
     """Timing over the scenario window [0, duration] from the bag itself: how many commands
-    the controller sent (one per tick: new or held), and the longest gap between them."""
+    the controller sent (one per tick: new or held) and the longest gap between them, by their
+    send times (the DDS source timestamps the recorder keeps as publish times)."""
     import numpy as np
     from tvc_core.bag import BagError, BagReader
     try:
         reader = BagReader(run_dir)
-        t = np.array([m.log_time_ns for m in reader.messages('/tvc/motor/torque_command')])
+        t = np.array([m.publish_time_ns
+                      for m in reader.messages('/tvc/motor/torque_command')])
     except BagError as exc:
         return {'error': str(exc)}
     end = epoch_ns + int(duration * 1e9)

@@ -314,6 +314,9 @@ def read_run(bag: str) -> RunData:
     if not np.any(keep):
         raise BagError(f'{bag}: no sample of {base_topic} lies where a reference is known')
     grid = g_ns[keep]
+    if epoch and grid[0] - epoch > 0.1e9:
+        notes.append(f'the reference was recorded only from t = {(grid[0] - epoch) * 1e-9:.2f} '
+                     's on: the report starts there')
     t = (grid - epoch) * 1e-9 if epoch else (grid - grid[0]) * 1e-9
 
     motor = arrays.get('/tvc/motor/joint_states')
