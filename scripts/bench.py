@@ -57,11 +57,13 @@ def offline(repeats: int) -> dict:
                 t0 = time.perf_counter()
                 for y, r in zip(samples, refs):
                     ctrl.update(y, r)
-            else:
+            else:                    # the references at 100 Hz, as in the run
                 from tvc_core.reference import ReferenceSample
-                ctrl.set_reference(ReferenceSample(0.0, 0.0))
+                refs100 = [ReferenceSample(y.stamp_s, *r) for y, r in zip(samples, refs)]
                 t0 = time.perf_counter()
-                for y in samples:
+                for k, y in enumerate(samples):
+                    if k % 10 == 0:
+                        ctrl.set_reference(refs100[k])
                     ctrl.step(y)
             best = min(best, (time.perf_counter() - t0) / len(samples) * 1e6)
         out[label] = best
