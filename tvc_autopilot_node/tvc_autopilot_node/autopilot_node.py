@@ -19,7 +19,6 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.task import Future
-from rcl_interfaces.msg import ParameterDescriptor
 from rosgraph_msgs.msg import Clock as ClockMsg
 from trajectory_msgs.msg import JointTrajectory
 
@@ -28,15 +27,11 @@ from tvc_core.params import ChannelConfig, CHANNEL_NAMES
 from tvc_core.reference import Profile, ReferenceClampWarning
 from tvc_core.scenarios import scenario
 from tvc_ros.messages import diagnostic_array, reference_message, stamp_ns, status
-from tvc_ros.params import install_parameter_hooks, ParameterSet
+from tvc_ros.params import declare, install_parameter_hooks, ParameterSet
 from tvc_ros.qos import profile, topic_profile
 from tvc_ros.runner import main_for
 
 __all__ = ['AutopilotNode', 'main']
-
-
-def _desc(text: str) -> ParameterDescriptor:
-    return ParameterDescriptor(description=text, read_only=True)
 
 
 class AutopilotNode(Node):
@@ -46,17 +41,12 @@ class AutopilotNode(Node):
         super().__init__('tvc_autopilot', **node_kwargs)
         self.done = Future()
         base = defaults or scenario('robust').channels
-        self.rate_hz = self.declare_parameter('rate_hz', 100.0,
-                                              _desc('reference rate [Hz]')).value
-        self.clock_mode = self.declare_parameter(
-            'clock_mode', 'realtime', _desc("'realtime' or 'lockstep' (follow /clock)")).value
-        self.epoch_ns = self.declare_parameter(
-            'epoch_ns', 0, _desc('realtime: wall time [ns] of scenario time 0; 0 = start of '
-                                 'the node')).value
-        if self.clock_mode not in ('realtime', 'lockstep'):
-            raise ValueError(f"clock_mode = {self.clock_mode!r}: allowed 'realtime', 'lockstep'")
-        if not (0.0 < self.rate_hz <= 10000.0):
-            raise ValueError(f'rate_hz = {self.rate_hz!r}: allowed (0, 10000] Hz')
+        self.rate_hz = declare(self, 'rate_hz', 100.0, 'reference rate [Hz]', low=0.1,
+                               high=10000.0)
+        self.clock_mode = declare(self, 'clock_mode', 'realtime', "'realtime' or 'lockstep' "
+                                  '(follow /clock)', choices=('realtime', 'lockstep'))
+        self.epoch_ns = declare(self, 'epoch_ns', 0, 'realtime: wall time [ns] of scenario time '
+                                '0; 0 = start of the node', low=0, high=2**63 - 1)
         self.params = [ParameterSet(self, ChannelConfig, f'{ch}.', base[ch],
                                     sections=('reference', 'actuator'), tunable=('reference.',))
                        for ch in CHANNEL_NAMES]

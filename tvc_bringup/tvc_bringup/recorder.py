@@ -23,18 +23,14 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
 from rclpy.task import Future
-from rcl_interfaces.msg import ParameterDescriptor
 
 from tvc_core.bag import BagError, BagWriter
 from tvc_core.interface import QosSpec
+from tvc_ros.params import declare
 from tvc_ros.polling import Poller
 from tvc_ros.runner import main_for
 
 __all__ = ['RecorderNode', 'main']
-
-
-def _desc(text: str) -> ParameterDescriptor:
-    return ParameterDescriptor(description=text, read_only=True)
 
 
 def _message_class(type_name: str):
@@ -58,28 +54,24 @@ class RecorderNode(Node):
     def __init__(self, **node_kwargs) -> None:
         super().__init__('tvc_recorder', **node_kwargs)
         self.done = Future()
-        self.output = self.declare_parameter(
-            'output', '', _desc('bag directory to create (must not exist or be empty)')).value
-        self.topics = list(self.declare_parameter(
-            'topics', [''], _desc('topics to record; empty = all')).value)
-        self.topics = [t for t in self.topics if t]
-        self.exclude = self.declare_parameter(
-            'exclude', '^/rosout$|^/parameter_events$',
-            _desc('regular expression of topics not to record')).value
-        self.depth = self.declare_parameter(
-            'depth', 10000, _desc('history depth of the subscriptions: how many messages per '
-                                  'topic may wait while the recorder is busy')).value
-        self.discovery_s = self.declare_parameter(
-            'discovery_period_s', 0.2, _desc('how often to look for new topics [s]')).value
-        self.poll_s = self.declare_parameter(
-            'poll_period_s', 0.005, _desc('how often queued messages are taken [s]')).value
-        self.flush_s = self.declare_parameter(
-            'flush_period_s', 0.5, _desc('finish the open chunk at least this often [s]')).value
-        custom = self.declare_parameter(
-            'custom_data', '{}', _desc('JSON object stored as the bag\'s custom_data')).value
-        self.stats_file = self.declare_parameter(
-            'stats_file', '', _desc('write message counts and drops as JSON here on exit')
-        ).value
+        self.output = declare(self, 'output', '', 'bag directory to create (it must not hold a '
+                              'bag yet)')
+        self.topics = [t for t in declare(self, 'topics', [''], 'topics to record; empty = all')
+                       if t]
+        self.exclude = declare(self, 'exclude', '^/rosout$|^/parameter_events$',
+                               'regular expression of topics not to record')
+        self.depth = declare(self, 'depth', 10000, 'history depth of the subscriptions: how many '
+                             'messages per topic may wait while the recorder is busy',
+                             low=1, high=1000000)
+        self.discovery_s = declare(self, 'discovery_period_s', 0.2, 'how often to look for new '
+                                   'topics [s]', low=0.01, high=60.0)
+        self.poll_s = declare(self, 'poll_period_s', 0.005, 'how often queued messages are taken '
+                              '[s]', low=0.0005, high=1.0)
+        self.flush_s = declare(self, 'flush_period_s', 0.5, 'finish the open chunk at least this '
+                               'often [s]', low=0.01, high=60.0)
+        custom = declare(self, 'custom_data', '{}', "JSON object stored as the bag's custom_data")
+        self.stats_file = declare(self, 'stats_file', '', 'write message counts and drops as JSON '
+                                  'here on exit')
         if not self.output:
             raise ValueError('output: missing value; give the bag directory to create')
         try:

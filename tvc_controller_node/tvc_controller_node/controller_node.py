@@ -30,7 +30,6 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.task import Future
-from rcl_interfaces.msg import ParameterDescriptor
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool
 from trajectory_msgs.msg import JointTrajectory
@@ -44,7 +43,7 @@ from tvc_core.supervisor import ARMED, ChannelController, FAULT
 from tvc_core.timing import LoopStats
 from tvc_ros.messages import (diagnostic_array, JointValues, MessageError, NamedValues,
                               parse_joint_positions, parse_reference, status)
-from tvc_ros.params import install_parameter_hooks, ParameterSet
+from tvc_ros.params import declare, install_parameter_hooks, ParameterSet
 from tvc_ros.polling import Poller
 from tvc_ros.qos import profile, topic_profile
 from tvc_ros.runner import main_for
@@ -53,10 +52,6 @@ __all__ = ['ControllerNode', 'main']
 
 LOCKSTEP_DEPTH = 1000
 KINDS = ('smc', 'smc-sign', 'pid')
-
-
-def _desc(text: str, read_only: bool = True) -> ParameterDescriptor:
-    return ParameterDescriptor(description=text, read_only=read_only)
 
 
 class ControllerNode(Node):
@@ -68,31 +63,22 @@ class ControllerNode(Node):
         super().__init__('tvc_controller', **node_kwargs)
         self.done = Future()
         base = defaults or scenario('robust').channels
-        self.kind = self.declare_parameter(
-            'controller', 'smc', _desc("'smc' (sliding mode, continuous), 'smc-sign' (with a "
-                                       "sign() term) or 'pid' (baseline)")).value
-        self.rate_hz = self.declare_parameter(
-            'rate_hz', 1000.0, _desc('control rate [Hz]')).value
-        self.clock_mode = self.declare_parameter(
-            'clock_mode', 'realtime', _desc("'realtime' (timer on the wall clock) or "
-                                            "'lockstep' (answer every sensor sample)")).value
-        self.auto_arm = self.declare_parameter(
-            'auto_arm', False, _desc('arm on the first consistent sample with a reference')
-        ).value
-        delay = self.declare_parameter(
-            'delay_samples', 1, _desc('computation delay the observer models [samples]')).value
-        self.ref_period_ns = int(round(1e9 * self.declare_parameter(
-            'lockstep_reference_period_s', 0.01,
-            _desc('lockstep: period of the autopilot, to know which reference a step needs [s]'
-                  )).value))
-        self.stats_file = self.declare_parameter(
-            'stats_file', '', _desc('write timing statistics as JSON here on exit')).value
-        if self.kind not in KINDS:
-            raise ValueError(f'controller = {self.kind!r}: allowed {", ".join(KINDS)}')
-        if self.clock_mode not in ('realtime', 'lockstep'):
-            raise ValueError(f"clock_mode = {self.clock_mode!r}: allowed 'realtime', 'lockstep'")
-        if not (0.0 < self.rate_hz <= 100000.0):
-            raise ValueError(f'rate_hz = {self.rate_hz!r}: allowed (0, 100000] Hz')
+        self.kind = declare(self, 'controller', 'smc', "'smc' (sliding mode, continuous), "
+                            "'smc-sign' (with a sign() term) or 'pid' (baseline)", choices=KINDS)
+        self.rate_hz = declare(self, 'rate_hz', 1000.0, 'control rate [Hz]', low=1.0,
+                               high=100000.0)
+        self.clock_mode = declare(self, 'clock_mode', 'realtime', "'realtime' (timer on the "
+                                  "wall clock) or 'lockstep' (answer every sensor sample)",
+                                  choices=('realtime', 'lockstep'))
+        self.auto_arm = declare(self, 'auto_arm', False, 'arm on the first consistent sample '
+                                'with a reference')
+        delay = declare(self, 'delay_samples', 1, 'computation delay the observer models '
+                        '[samples]', low=0, high=10)
+        self.ref_period_ns = int(round(1e9 * declare(
+            self, 'lockstep_reference_period_s', 0.01, 'lockstep: period of the autopilot, to '
+            'know which reference a step needs [s]', low=1e-6, high=10.0)))
+        self.stats_file = declare(self, 'stats_file', '', 'write timing statistics as JSON here '
+                                  'on exit')
         self.lockstep = self.clock_mode == 'lockstep'
         self.params = [ParameterSet(self, ChannelConfig, f'{ch}.', base[ch],
                                     sections=('actuator', 'sensors', 'smc', 'pid', 'supervisor',

@@ -28,7 +28,6 @@ from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.task import Future
-from rcl_interfaces.msg import ParameterDescriptor
 from sensor_msgs.msg import JointState
 
 from tvc_core.interface import (motor_joint, nozzle_joint, SIM_LOAD_NAMES, SIM_LOAD_QUANTITIES)
@@ -39,7 +38,7 @@ from tvc_core.sim import ChannelLoop
 from tvc_core.timing import LoopStats
 from tvc_ros.messages import (clock_message, diagnostic_array, JointValues, MessageError,
                               NamedValues, status, stamp_ns)
-from tvc_ros.params import install_parameter_hooks, ParameterSet
+from tvc_ros.params import declare, install_parameter_hooks, ParameterSet
 from tvc_ros.polling import Poller
 from tvc_ros.qos import profile, topic_profile
 from tvc_core.interface import RELIABLE
@@ -50,10 +49,6 @@ __all__ = ['PlantNode', 'main']
 LOCKSTEP_DEPTH = 1000     # history of the lockstep topics: the recorder may lag this far
 
 
-def _desc(text: str, read_only: bool = True, **kw) -> ParameterDescriptor:
-    return ParameterDescriptor(description=text, read_only=read_only, **kw)
-
-
 class PlantNode(Node):
     """Both channels' plant, sensors and drive watchdog."""
 
@@ -61,37 +56,31 @@ class PlantNode(Node):
         super().__init__('tvc_plant', **node_kwargs)
         self.done = Future()
         base = defaults or scenario('robust').channels
-        self.rate_hz = self.declare_parameter(
-            'rate_hz', 1000.0, _desc('plant step and sensor publishing rate [Hz]')).value
-        self.clock_mode = self.declare_parameter(
-            'clock_mode', 'realtime', _desc("'realtime' (wall clock) or 'lockstep' (the plant "
-                                            'owns /clock)')).value
-        self.seed = self.declare_parameter('seed', 0, _desc('seed of the sensor noise')).value
-        substeps = self.declare_parameter(
-            'substeps', 64, _desc('exact sub-intervals of a sample that changes region')).value
-        self.duration_s = self.declare_parameter(
-            'duration_s', 0.0, _desc('lockstep: simulated time to run, 0 = until stopped [s]'
-                                     )).value
-        self.epoch_ns = self.declare_parameter(
-            'epoch_ns', 0, _desc('realtime: wall time [ns since 1970] at which scenario time '
-                                 '(the disturbance schedule) is 0; 0 = when the node starts'
-                                 )).value
-        self.command_timeout_s = self.declare_parameter(
-            'command_timeout_s', 0.05, _desc('drive watchdog: with no command for this long '
-                                             'the torque is disabled [s]', read_only=False)).value
-        self.min_subscribers = self.declare_parameter(
-            'lockstep_min_subscribers', 2, _desc('lockstep: subscribers the sensor topics need '
-                                                 'before the first step (controller, recorder)'
-                                                 )).value
-        self.retransmit_s = self.declare_parameter(
-            'lockstep_retransmit_s', 0.5, _desc('lockstep: republish a step whose command has '
-                                                'not come for this long [s]')).value
-        self.stats_file = self.declare_parameter(
-            'stats_file', '', _desc('write timing and counts as JSON here on exit')).value
-        if self.clock_mode not in ('realtime', 'lockstep'):
-            raise ValueError(f"clock_mode = {self.clock_mode!r}: allowed 'realtime', 'lockstep'")
-        if not (0.0 < self.rate_hz <= 100000.0):
-            raise ValueError(f'rate_hz = {self.rate_hz!r}: allowed (0, 100000] Hz')
+        self.rate_hz = declare(self, 'rate_hz', 1000.0,
+                               'plant step and sensor publishing rate [Hz]', low=1.0,
+                               high=100000.0)
+        self.clock_mode = declare(self, 'clock_mode', 'realtime',
+                                  "'realtime' (wall clock) or 'lockstep' (the plant owns "
+                                  '/clock)', choices=('realtime', 'lockstep'))
+        self.seed = declare(self, 'seed', 0, 'seed of the sensor noise', low=0, high=2**31 - 1)
+        substeps = declare(self, 'substeps', 64, 'finest subdivision of a sample that changes '
+                           'region (rounded up to a power of two)', low=2, high=4096)
+        self.duration_s = declare(self, 'duration_s', 0.0, 'lockstep: simulated time to run, '
+                                  '0 = until stopped [s]', low=0.0, high=1e6)
+        self.epoch_ns = declare(self, 'epoch_ns', 0, 'realtime: wall time [ns since 1970] at '
+                                'which scenario time (the disturbance schedule) is 0; 0 = when '
+                                'the node starts', low=0, high=2**63 - 1)
+        self.command_timeout_s = declare(self, 'command_timeout_s', 0.05, 'drive watchdog: with '
+                                         'no command for this long the torque is disabled [s]',
+                                         read_only=False, low=0.001, high=10.0)
+        self.min_subscribers = declare(self, 'lockstep_min_subscribers', 2, 'lockstep: '
+                                       'subscribers the sensor topics need before the first '
+                                       'step (controller, recorder)', low=1, high=100)
+        self.retransmit_s = declare(self, 'lockstep_retransmit_s', 0.5, 'lockstep: republish a '
+                                    'step whose command has not come for this long [s]',
+                                    low=0.01, high=60.0)
+        self.stats_file = declare(self, 'stats_file', '', 'write timing and counts as JSON here '
+                                  'on exit')
         self.lockstep = self.clock_mode == 'lockstep'
         self.params = [ParameterSet(self, ChannelConfig, f'{ch}.', base[ch],
                                     sections=('actuator', 'disturbance', 'sensors'),

@@ -19,7 +19,7 @@ from rclpy.node import Node
 
 from tvc_core.params import _range_text, check_value, describe, from_mapping, ParameterError
 
-__all__ = ['ParameterSet', 'descriptor']
+__all__ = ['ParameterSet', 'declare', 'descriptor', 'install_parameter_hooks']
 
 _TYPES = {'float': ParameterType.PARAMETER_DOUBLE, 'int': ParameterType.PARAMETER_INTEGER,
           'str': ParameterType.PARAMETER_STRING, 'bool': ParameterType.PARAMETER_BOOL}
@@ -42,6 +42,28 @@ def descriptor(name: str, f: dataclasses.Field, read_only: bool) -> ParameterDes
         elif f.type == 'int':
             d.integer_range = [IntegerRange(from_value=int(low), to_value=int(high), step=1)]
     return d
+
+
+def declare(node: Node, name: str, default: Any, text: str, *, read_only: bool = True,
+            low: float | None = None, high: float | None = None,
+            choices: tuple | None = None) -> Any:
+    """Declare one of a node's own parameters (rate, mode, files) with a descriptor that
+    carries its description, range or choices; return its value, refused by name when bad."""
+    d = ParameterDescriptor(description=text, read_only=read_only)
+    if choices is not None:
+        d.additional_constraints = 'one of ' + ', '.join(repr(c) for c in choices)
+    elif low is not None and high is not None:
+        d.additional_constraints = f'[{low:g}, {high:g}]'
+        if isinstance(default, float):
+            d.floating_point_range = [FloatingPointRange(from_value=float(low),
+                                                         to_value=float(high), step=0.0)]
+        elif isinstance(default, int) and not isinstance(default, bool):
+            d.integer_range = [IntegerRange(from_value=int(low), to_value=int(high), step=1)]
+    value = node.declare_parameter(name, default, d).value
+    if choices is not None and value not in choices:
+        raise ParameterError(f'{name} = {value!r}: not allowed; allowed '
+                             f'{d.additional_constraints}')
+    return value
 
 
 class ParameterSet:
