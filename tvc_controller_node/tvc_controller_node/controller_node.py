@@ -34,7 +34,7 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool
 from trajectory_msgs.msg import JointTrajectory
 
-from tvc_core.interface import (CONTROLLER_STATE_NAMES, motor_joint, nozzle_joint, RELIABLE)
+from tvc_core.interface import controller_state_names, motor_joint, nozzle_joint, RELIABLE
 from tvc_core.params import ChannelConfig, CHANNEL_NAMES
 from tvc_core.reference import ReferenceSample
 from tvc_core.scenarios import scenario
@@ -94,7 +94,7 @@ class ControllerNode(Node):
         self.motor_names = [motor_joint(ch) for ch in CHANNEL_NAMES]
         self.nozzle_names = [nozzle_joint(ch) for ch in CHANNEL_NAMES]
         sets = base[CHANNEL_NAMES[0]].smc.fuzzy_sets
-        self.state_names = CONTROLLER_STATE_NAMES(sets)
+        self.state_names = controller_state_names(sets)
         self.rho_count = sets * sets
 
         depth = LOCKSTEP_DEPTH if self.lockstep else None

@@ -21,7 +21,8 @@ from .controllers import INTERNAL_NAMES
 from .params import CHANNEL_NAMES
 
 __all__ = ['QosSpec', 'TopicSpec', 'TOPICS', 'SENSOR_DATA', 'RELIABLE', 'LATCHED',
-           'motor_joint', 'nozzle_joint', 'topic', 'CONTROLLER_STATE_NAMES', 'SIM_LOAD_NAMES',
+           'motor_joint', 'nozzle_joint', 'topic', 'controller_state_names', 'rho_names',
+           'SIM_LOAD_NAMES',
            'qos_dict', 'NAMESPACE']
 
 NAMESPACE = '/tvc'
@@ -67,14 +68,15 @@ class TopicSpec:
 
 
 # The controller state carries, per channel, the internals and the adaptive parameters rho.
-def _rho_names(sets: int) -> list[str]:
+def rho_names(sets: int) -> list[str]:
+    """Names of the fuzzy consequents rho of an M x M system, l1 major."""
     return [f'rho_{i}_{j}' for i in range(sets) for j in range(sets)]
 
 
-def CONTROLLER_STATE_NAMES(fuzzy_sets: int = 5) -> list[str]:
+def controller_state_names(fuzzy_sets: int = 5, channels=CHANNEL_NAMES) -> list[str]:
     """Names in /tvc/controller/state for a controller with M = ``fuzzy_sets``."""
-    return [f'{ch}/{q}' for ch in CHANNEL_NAMES
-            for q in list(INTERNAL_NAMES) + _rho_names(fuzzy_sets)]
+    return [f'{ch}/{q}' for ch in channels
+            for q in list(INTERNAL_NAMES) + rho_names(fuzzy_sets)]
 
 
 SIM_LOAD_QUANTITIES = ('applied_torque_nm', 'transmitted_torque_nm', 'friction_nm',

@@ -312,9 +312,6 @@ def _check_consistency(obj: Any, prefix: str) -> None:
     if isinstance(obj, DisturbanceParams) and obj.end_s < obj.start_s:
         raise ParameterError(f'{prefix}end_s = {obj.end_s!r}: must be >= {prefix}start_s '
                              f'= {obj.start_s!r}')
-    if isinstance(obj, ActuatorParams):
-        # the hard stop has to be inside the transducer range is checked in ChannelConfig
-        pass
     if isinstance(obj, ChannelConfig):
         if obj.sensors.transducer_range_rad < obj.actuator.nozzle_limit_rad:
             raise ParameterError(

@@ -29,10 +29,9 @@ def save_figures(channels: dict, out_dir: str, title: str = '') -> list[str]:
     names = list(channels)
     paths = []
 
-    def figure(fname: str, rows: int = 1):
-        fig, axes = plt.subplots(rows, len(names), figsize=(6.0 * len(names), 3.2 * rows),
-                                 squeeze=False, sharex=True)
-        return fig, axes
+    def figure(rows: int = 1):
+        return plt.subplots(rows, len(names), figsize=(6.0 * len(names), 3.2 * rows),
+                            squeeze=False, sharex=True)
 
     def finish(fig, fname: str, suptitle: str) -> None:
         fig.suptitle(f'{title} {suptitle}'.strip())
@@ -43,7 +42,7 @@ def save_figures(channels: dict, out_dir: str, title: str = '') -> list[str]:
         paths.append(path)
 
     # Fig. 4a / 5b / 8: reference and nozzle angle
-    fig, axes = figure('tracking.png')
+    fig, axes = figure()
     for ax, name in zip(axes[0], names):
         r = channels[name]
         ax.plot(r.t, np.degrees(r.ref[:, 0]), 'k--', lw=1.2, label='reference')
@@ -56,7 +55,7 @@ def save_figures(channels: dict, out_dir: str, title: str = '') -> list[str]:
     finish(fig, 'tracking.png', 'reference and nozzle angle')
 
     # Fig. 5b lower: error
-    fig, axes = figure('error.png', 2)
+    fig, axes = figure(2)
     for col, name in enumerate(names):
         r = channels[name]
         err = np.degrees(r.ref[:, 0] - r.state[:, 2])
@@ -72,7 +71,7 @@ def save_figures(channels: dict, out_dir: str, title: str = '') -> list[str]:
     finish(fig, 'error.png', 'tracking error')
 
     # Figs. 4b, 7, 10: control effort
-    fig, axes = figure('control.png')
+    fig, axes = figure()
     for ax, name in zip(axes[0], names):
         r = channels[name]
         ax.plot(r.t, r.applied_nm, 'C2', lw=0.8, label='motor torque u')
@@ -91,7 +90,7 @@ def save_figures(channels: dict, out_dir: str, title: str = '') -> list[str]:
     finish(fig, 'control.png', 'control effort')
 
     # Figs. 6a, 9a: estimated and true friction
-    fig, axes = figure('friction.png')
+    fig, axes = figure()
     for ax, name in zip(axes[0], names):
         r = channels[name]
         ax.plot(r.t, r.friction_nm, 'k--', lw=1.0, label='true Fn')
@@ -108,7 +107,7 @@ def save_figures(channels: dict, out_dir: str, title: str = '') -> list[str]:
     finish(fig, 'friction.png', 'friction estimate')
 
     # Fig. 6b: adaptive parameters
-    fig, axes = figure('adaptive.png', 2)
+    fig, axes = figure(2)
     for col, name in enumerate(names):
         r = channels[name]
         g1 = r.internals.get('gamma1_nm')

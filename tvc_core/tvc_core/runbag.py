@@ -20,7 +20,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .bag import BagError, BagReader, BagWriter, joint_state_arrays_many, JointStateEncoder
-from .interface import motor_joint, nozzle_joint, SIM_LOAD_NAMES, topic
+from .interface import (controller_state_names, motor_joint, nozzle_joint, rho_names,
+                        SIM_LOAD_NAMES, topic)
 from .controllers import INTERNAL_NAMES
 from .params import ActuatorParams, ChannelConfig, CHANNEL_NAMES, ReferenceParams
 from .reference import ReferenceSample
@@ -63,8 +64,7 @@ def write_run(result: SimResult, bag_dir: str, configs: dict[str, ChannelConfig]
               'seed': result.seed, 'rate_hz': result.rate_hz, 'sensors': result.sensors,
               'duration_s': result.duration_s, 'epoch_ns': 0,
               'channels': {c: channel_constants(configs[c]) for c in names}}
-    state_names = [f'{c}/{q}' for c in names for q in list(INTERNAL_NAMES)
-                   + [f'rho_{i}_{j}' for i in range(sets) for j in range(sets)]]
+    state_names = controller_state_names(sets, names)
     load_names = [x for x in SIM_LOAD_NAMES if x.split('/')[0] in names]
     ideal = all(configs[c].sensors.model == 'ideal' for c in names)
     motor_names = [motor_joint(c) for c in names]
@@ -351,7 +351,7 @@ def read_run(bag: str) -> RunData:
             wanted = [f'{c}/{q}' for q in INTERNAL_NAMES]
             vals = _align(grid, state[0], _pick(state[2], _columns(state[1], wanted)))
             internals = {q: vals[:, i] for i, q in enumerate(INTERNAL_NAMES)}
-            rho = [f'{c}/rho_{i}_{j}' for i in range(sets) for j in range(sets)]
+            rho = [f'{c}/{r}' for r in rho_names(sets)]
             cols = _columns(state[1], rho)
             if any(col is not None for col in cols):
                 adaptive = _align(grid, state[0], _pick(state[2], cols))
