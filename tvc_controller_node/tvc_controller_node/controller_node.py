@@ -123,7 +123,7 @@ class ControllerNode(Node):
         self.msg_state = NamedValues(self.state_names)
         self.create_service(SetBool, '~/arm', self._on_arm)
 
-        self.motor = {}        # stamp -> (positions, velocities); realtime keeps the latest
+        self.motor = {}        # stamp -> (positions, velocities) of samples not yet used
         self.nozzle = {}
         self.latest_ref_ns = -1
         self.pending_refs = []        # lockstep: references not yet due, by stamp
