@@ -1371,6 +1371,23 @@ class BagReader:
         """The MCAP Metadata records by name (the last of each name)."""
         return {r.name: dict(r.metadata) for r in self._index.metadata_records}
 
+    @property
+    def recorded_metadata(self) -> dict[str, Any]:
+        """The bag metadata the writer stored inside the MCAP (its ``rosbag2`` record), as a
+        mapping without the ``rosbag2_bagfile_information`` key; {} when absent or unreadable.
+        It survives a killed writer, whose metadata.yaml never came."""
+        serialized = self.mcap_metadata.get(ROSBAG2_METADATA_RECORD, {}).get(
+            'serialized_metadata')
+        if not serialized:
+            return {}
+        try:
+            loaded = yaml.safe_load(serialized)
+        except yaml.YAMLError:
+            return {}
+        if isinstance(loaded, dict):
+            loaded = loaded.get('rosbag2_bagfile_information', loaded)
+        return loaded if isinstance(loaded, dict) else {}
+
     # -- messages ----------------------------------------------------------------------------
 
     def messages(self, topics: str | Iterable[str] | None = None) -> Iterator[BagMessage]:
@@ -1506,15 +1523,7 @@ class BagReader:
 
 def _metadata_from_reader(reader: BagReader, *, file_name: str,
                           previous: Mapping[str, Any] | None) -> dict[str, Any]:
-    recorded: dict[str, Any] = {}
-    serialized = reader.mcap_metadata.get(ROSBAG2_METADATA_RECORD, {}).get('serialized_metadata')
-    if serialized:
-        try:
-            loaded = yaml.safe_load(serialized)
-            recorded = loaded if isinstance(loaded, dict) else {}
-        except yaml.YAMLError:
-            recorded = {}
-    source = recorded or dict(previous or {})
+    source = reader.recorded_metadata or dict(previous or {})
     topics = []
     for topic in reader.topics:
         try:

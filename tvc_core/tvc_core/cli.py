@@ -269,7 +269,6 @@ def _open_bag(path: str):
 
 def bag_info(path: str) -> dict:
     """What ``tvc bag info --json`` prints."""
-    import yaml
     from .bag import BagError
     reader, _ = _open_bag(path)
     if reader.truncated and reader.message_count == 0:
@@ -278,12 +277,7 @@ def bag_info(path: str) -> dict:
     meta = reader.metadata or {}
     distro = meta.get('ros_distro')
     if distro is None:
-        try:
-            recorded = yaml.safe_load(reader.mcap_metadata.get('rosbag2', {})
-                                      .get('serialized_metadata') or '')
-            distro = recorded.get('ros_distro') if isinstance(recorded, dict) else None
-        except yaml.YAMLError:
-            distro = None
+        distro = reader.recorded_metadata.get('ros_distro')
     problems = reader.problems
     by_type: dict[str, list[str]] = {}
     for t in reader.topics:

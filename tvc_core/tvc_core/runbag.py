@@ -216,18 +216,8 @@ def _custom_data(reader: BagReader) -> dict:
     if isinstance(meta, dict) and isinstance(meta.get('custom_data'), dict) \
             and meta['custom_data']:
         return dict(meta['custom_data'])
-    import yaml
-    record = reader.mcap_metadata.get('rosbag2', {}).get('serialized_metadata')
-    if record:
-        try:
-            data = yaml.safe_load(record) or {}
-        except yaml.YAMLError:
-            return {}
-        if isinstance(data, dict):
-            data = data.get('rosbag2_bagfile_information', data)
-        custom = data.get('custom_data') if isinstance(data, dict) else None
-        return dict(custom) if isinstance(custom, dict) else {}
-    return {}
+    custom = reader.recorded_metadata.get('custom_data')
+    return dict(custom) if isinstance(custom, dict) else {}
 
 
 def read_run(bag: str) -> RunData:
