@@ -12,7 +12,6 @@ from __future__ import annotations
 import importlib
 import sys
 import time
-import warnings
 
 __all__ = ['verb_replay', 'replay']
 
@@ -79,9 +78,6 @@ def _replayable(reader, wanted, explicit):
     named, or nothing left to replay at all, are an error (BagError, one line).
     """
     from tvc_core.bag import BagError
-    if reader.truncated and reader.message_count == 0:
-        raise BagError(f'{reader.path} was cut short before its first complete chunk: no '
-                       'message can be read; nothing to replay')
     known = {t.name: t for t in reader.topics}
     classes, notes = {}, []
     for name in wanted:
@@ -110,21 +106,19 @@ def replay(bag: str, rate: float = 1.0, topics: list[str] | None = None, loop: b
     """Replay ``bag``; returns the number of messages published."""
     import rclpy
     from rclpy.executors import ExternalShutdownException
-    from tvc_core.bag import BagError, BagReader
+    from tvc_core.bag import BagError, open_bag
     from tvc_core.cli import UserError
     from tvc_ros.runner import ros_environment
     if not rate > 0.0:
         raise UserError(f'--rate {rate}: must be positive')
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter('always')
-        reader = BagReader(bag)
+    reader, opened = open_bag(bag, 'nothing to replay')
     known = {t.name: t for t in reader.topics}
     wanted = list(known) if not topics else topics
     missing = [t for t in wanted if t not in known]
     if missing:
         raise UserError(f'topic {missing[0]} is not in the bag (it has: {", ".join(known)})')
     classes, notes = _replayable(reader, wanted, explicit=bool(topics))
-    for note in [str(w.message) for w in caught] + notes:   # only once no error can come first
+    for note in opened + notes:                  # only once no error can come first
         log(f'warning: {note}')
     ros_environment()
     rclpy.init()

@@ -115,7 +115,8 @@ import yaml
 from .interface import qos_dict, QosSpec
 
 __all__ = ['BagError', 'BagWarning', 'BagWriter', 'BagReader', 'TopicInfo', 'BagMessage',
-           'DecodedBagMessage', 'JointStateEncoder', 'joint_state_arrays_many', 'reindex',
+           'DecodedBagMessage', 'JointStateEncoder', 'joint_state_arrays_many', 'open_bag',
+           'reindex',
            'message_definition', 'offered_qos_profiles',
            'offered_qos_profiles_yaml', 'write_bundled_definitions', 'joint_state_arrays',
            'METADATA_VERSION', 'SUITE_TYPES', 'DEFAULT_CHUNK_SIZE', 'DEFAULT_CHUNK_DURATION_NS']
@@ -1515,6 +1516,22 @@ class BagReader:
             diff = sorted(set(by_topic.items()) ^ set(actual.items()))
             self._problems.append(f'{METADATA_FILE} per-topic counts disagree with '
                                   f'{self._path.name} ({diff[0][0]}); {self._hint}')
+
+
+def open_bag(path: str | os.PathLike[str], purpose: str = 'nothing to read'
+             ) -> tuple[BagReader, list[str]]:
+    """A reader of ``path`` and the warnings opening it gave, as lines (for one-line output).
+
+    A bag cut short before its first complete chunk holds nothing readable: BagError, with
+    ``purpose`` saying what could not be done.
+    """
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter('always')
+        reader = BagReader(path)
+    if reader.truncated and reader.message_count == 0:
+        raise BagError(f'{reader.path} was cut short before its first complete chunk: no '
+                       f'message can be read; {purpose}')
+    return reader, [str(w.message) for w in caught]
 
 
 # --------------------------------------------------------------------------------------------

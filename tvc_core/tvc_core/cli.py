@@ -258,22 +258,10 @@ def verb_bag(subparsers) -> None:
     reindex.set_defaults(func=_run_bag_reindex)
 
 
-def _open_bag(path: str):
-    """(BagReader, its warnings as lines); errors raise BagError."""
-    from .bag import BagReader
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter('always')
-        reader = BagReader(path)
-    return reader, [str(w.message) for w in caught]
-
-
 def bag_info(path: str) -> dict:
     """What ``tvc bag info --json`` prints."""
-    from .bag import BagError
-    reader, _ = _open_bag(path)
-    if reader.truncated and reader.message_count == 0:
-        raise BagError(f'{reader.path} was cut short before its first complete chunk: no '
-                       'message can be read; nothing to recover')
+    from .bag import open_bag
+    reader, _ = open_bag(path, 'nothing to recover')
     meta = reader.metadata or {}
     distro = meta.get('ros_distro')
     if distro is None:
@@ -347,7 +335,8 @@ def _run_bag_info(args) -> int:
 
 def _run_bag_reindex(args) -> int:
     from .bag import reindex
-    reader, _ = _open_bag(args.bag)
+    from .bag import open_bag
+    reader, _ = open_bag(args.bag)
     mcap = reader.path
     bag_dir = reader.bag_dir if reader.bag_dir is not None else mcap.parent
     meta_path = bag_dir / 'metadata.yaml'

@@ -19,7 +19,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .bag import BagError, BagReader, BagWriter, joint_state_arrays_many, JointStateEncoder
+from .bag import (BagError, BagReader, BagWriter, joint_state_arrays_many, JointStateEncoder,
+                  open_bag)
 from .interface import (controller_state_names, motor_joint, nozzle_joint, rho_names,
                         SIM_LOAD_NAMES, topic)
 from .controllers import INTERNAL_NAMES
@@ -222,16 +223,9 @@ def _custom_data(reader: BagReader) -> dict:
 
 def read_run(bag: str) -> RunData:
     """Rebuild the channels of a run from a bag (suite recording, tvc sim, or a real rig)."""
-    import warnings as _w
-    with _w.catch_warnings(record=True) as caught:
-        _w.simplefilter('always')
-        reader = BagReader(bag)
-    notes = [str(w.message) for w in caught]
+    reader, notes = open_bag(bag, 'nothing to report')
     repair = f'`tvc bag reindex {reader.path.parent}`'
     if reader.truncated:
-        if reader.message_count == 0:
-            raise BagError(f'{bag}: the bag was cut short before its first complete chunk: no '
-                           'message can be read; nothing to report')
         notes.insert(0, 'the bag was cut short (no MCAP summary): reporting the data up to the '
                      f'last complete chunk; {repair} repairs it')
     cut = ' (the bag was cut short: only its complete chunks are read)' if reader.truncated \
