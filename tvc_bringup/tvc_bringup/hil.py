@@ -291,10 +291,11 @@ def run_hil(args) -> int:
             {'TVC_RT_PRIORITY': str(args.rt_priority)}
         # lockstep: armed by its first consistent sample, i.e. at step 0 as in tvc sim;
         # realtime: armed by this bring-up once the sensors are live (arm_controller below)
-        b.start('tvc_controller', node_parameters('tvc_controller', channels, {
+        controller_params = node_parameters('tvc_controller', channels, {
             **common, 'controller': args.controller, 'auto_arm': lockstep,
             'lockstep_reference_period_s': 1.0 / args.autopilot_rate,
-            'stats_file': stats['tvc_controller'], **sim_time}), rt)
+            'stats_file': stats['tvc_controller'], **sim_time})
+        b.start('tvc_controller', controller_params, rt)
         b.start('tvc_autopilot', node_parameters('tvc_autopilot', channels, {
             'clock_mode': args.clock, 'rate_hz': args.autopilot_rate, 'epoch_ns': epoch_ns,
             **sim_time}))
@@ -336,10 +337,6 @@ def run_hil(args) -> int:
                 raise UserError(f'the controller could not be armed: {why}')
             end_ns = epoch_ns + int((duration + 0.3) * 1e9)
             down = set()                      # nodes a --fault took down on purpose
-            controller_params = node_parameters('tvc_controller', channels, {
-                **common, 'controller': args.controller, 'auto_arm': False,
-                'stats_file': stats['tvc_controller']})
-            rearm = None
             pending = list(faults)
             while time.time_ns() < end_ns and stopping['signal'] is None:
                 now_s = (time.time_ns() - epoch_ns) * 1e-9
@@ -357,9 +354,8 @@ def run_hil(args) -> int:
                     else:                     # restart (only the controller), then arm it
                         b.start(name, controller_params, rt)
                         down.discard(name)
-                        rearm = threading.Thread(target=arm_controller, args=(30.0,),
-                                                 daemon=True)
-                        rearm.start()
+                        threading.Thread(target=arm_controller, args=(30.0,),
+                                         daemon=True).start()
                     notes.append(f'fault injected: {kind} at t = {now_s:.3f} s')
                 for n in NODES:
                     if n not in down and not b.alive(n):
