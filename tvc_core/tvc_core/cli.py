@@ -393,9 +393,10 @@ def main(argv: list[str] | None = None) -> int:
     ros_environment()
     parser = build_parser()
     args = parser.parse_args(argv)
+    from .bag import BagError
     try:
         return int(args.func(args) or 0)
-    except (ParameterError, UserError) as exc:
+    except (ParameterError, UserError, BagError) as exc:
         print(f'tvc {args.verb}: error: {exc}', file=sys.stderr)
         return 2
     except KeyboardInterrupt:
@@ -403,12 +404,6 @@ def main(argv: list[str] | None = None) -> int:
     except BrokenPipeError:                  # e.g. piped into head
         sys.stderr.close()
         return 0
-    except Exception as exc:   # noqa: BLE001 - bag errors come from another module
-        from . import bag as _bag
-        if isinstance(exc, _bag.BagError):
-            print(f'tvc {args.verb}: error: {exc}', file=sys.stderr)
-            return 2
-        raise
 
 
 if __name__ == '__main__':
