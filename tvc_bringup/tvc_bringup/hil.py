@@ -100,8 +100,10 @@ class Bringup:
                                 start_new_session=True, preexec_fn=_parent_death_signal)
         self.procs[node] = proc
         self.pids.setdefault(node, []).append(proc.pid)
-        with open(self.path('pids.json'), 'w', encoding='utf-8') as f:
+        tmp = self.path('pids.json.tmp')
+        with open(tmp, 'w', encoding='utf-8') as f:
             json.dump(self.pids, f)
+        os.replace(tmp, self.path('pids.json'))     # readers never see a half-written file
         return proc
 
     def kill(self, node: str) -> None:
