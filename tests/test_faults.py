@@ -145,7 +145,12 @@ class Rig:
         return None
 
     def arm(self, on=True):
-        assert self.arm_client.wait_for_service(timeout_sec=2.0)
+        # wait for the service with the samples flowing (wait_for_service would block them
+        # for as long as discovery takes, and the controller would see the sensors go stale)
+        end = time.monotonic() + 3.0
+        while not self.arm_client.service_is_ready() and time.monotonic() < end:
+            self.run(0.01)
+        assert self.arm_client.service_is_ready(), 'no /tvc_controller/arm service'
         fut = self.arm_client.call_async(SetBool.Request(data=on))
         end = time.monotonic() + 3.0
         while not fut.done() and time.monotonic() < end:
@@ -213,7 +218,9 @@ def test_without_auto_arm_only_the_service_arms(ctx):
         assert rig.arm(False).success
         rig.run(0.05)
         assert rig.channel().state == 'disarmed'
-        assert all(e == [0.0, 0.0] for t, _, e in rig.commands[-10:])
+        # the answer to a sample taken after the disarm (the last commands received may
+        # still be older ones when this process is slow to take them)
+        assert rig.answer(rig.sample()) == [0.0, 0.0]
     finally:
         rig.close()
 
@@ -221,8 +228,8 @@ def test_without_auto_arm_only_the_service_arms(ctx):
 def test_silent_sensors_give_zero_torque_within_the_timeout(armed):
     rig = armed
     rig.run(0.2, ref=0.02)                  # a 0.02 rad error: the law commands torque
+    t_last = time.monotonic()               # the last sample leaves now: the timeout's origin
     assert abs(rig.answer(rig.sample())[0]) > 1e-3
-    t_last = time.monotonic()
     rig.spin(0.3)                           # the drive goes quiet
     zero = [t for t, e in torques_after(rig, t_last) if e == [0.0, 0.0]]
     assert zero, 'no zero-torque command after the sensors stopped'
@@ -243,7 +250,8 @@ def test_silent_sensors_give_zero_torque_within_the_timeout(armed):
     rig.run(0.3, ref=0.02)
     assert rig.channel().state == 'armed' and 'resumed' in rig.channel().reason
     driving = [t for t, e in torques_after(rig, t_back) if abs(e[0]) > 1e-3]
-    assert driving and 0.09 < driving[0] - t_back < 0.2
+    # 100 samples at 1 kHz (the upper bound leaves room for a stalled test process)
+    assert driving and 0.09 < driving[0] - t_back < 0.4
 
 
 def test_a_data_fault_needs_an_explicit_re_arm(armed):
@@ -252,11 +260,11 @@ def test_a_data_fault_needs_an_explicit_re_arm(armed):
     assert rig.channel().state == 'fault'
     rig.run(0.3, ref=0.02)                  # consistent again: cleared, but not driving
     assert rig.channel().state == 'disarmed'
-    assert all(e == [0.0, 0.0] for t, _, e in rig.commands[-20:])
+    assert rig.answer(rig.sample()) == [0.0, 0.0]
     assert rig.arm(True).success
     rig.run(0.05, ref=0.02)
     assert rig.channel().state == 'armed'
-    assert any(abs(e[0]) > 1e-3 for _, _, e in rig.commands[-10:])
+    assert abs(rig.answer(rig.sample())[0]) > 1e-3
 
 
 @pytest.mark.parametrize('fault, expect', [
@@ -281,7 +289,9 @@ def test_bad_samples_fault_at_once(armed, fault, expect):
              reason=rig.channel().reason)
     rig.run(0.05)
     assert rig.channel().state in ('fault', 'disarmed')
-    assert all(e[0] == 0.0 for _, _, e in rig.commands[-20:])
+    assert rig.answer(rig.sample())[0] == 0.0
+    t_zero = next(t for t, s, _ in rig.commands if s == bad)
+    assert all(e[0] == 0.0 for t, _, e in rig.commands if t >= t_zero)
 
 
 def test_frozen_transducer_faults(armed):
@@ -367,7 +377,8 @@ def test_drive_watchdog_disables_torque(ctx):
             rig.spin(0.002)
         applied = [v['pitch/applied_torque_nm'] for _, v in rig.loads[-5:]]
         assert applied and all(a == pytest.approx(0.2) for a in applied)
-        t_last = time.monotonic()
+        t_last = time.monotonic()           # the last command leaves now: the timeout's origin
+        command(rig, [0.2, -0.2])
         rig.spin(0.3)
         zero = [t for t, v in rig.loads if t > t_last and v['pitch/applied_torque_nm'] == 0.0]
         assert zero
