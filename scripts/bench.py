@@ -4,7 +4,8 @@
     .venv/bin/python scripts/bench.py            # offline figures and the ROS suite's
     .venv/bin/python scripts/bench.py --offline  # only tvc_core: simulation and controller
 
-Offline: wall time of a 20 s two-channel ``robust`` run (target < 0.5 s, 40x real time) and the
+Offline: wall time of a 20 s two-channel ``robust`` run (target < 0.5 s, 40x real time), with
+the channels in one process and in one process each (as ``tvc sim`` runs them), and the
 controller's compute time per channel-step (target < 15 us): the law alone, and with its
 reference guard and sensor supervision as the node runs it. ROS (real processes, this machine):
 a 20 s ``realtime`` run -- controller period jitter p50/p99/max, sensor-to-command latency,
@@ -32,13 +33,20 @@ def offline(repeats: int) -> dict:
     from tvc_core.sim import simulate
     from tvc_core.supervisor import ChannelController
     sc = scenario('robust')
-    walls = []
+    out = {}
     result = None
-    for _ in range(repeats):
-        result = simulate(sc.channels, duration_s=20.0)
-        walls.append(result.wall_time_s)
-    out = {'sim_20s_two_channels_s': min(walls), 'sim_runs_s': walls,
-           'real_time_factor': 20.0 / min(walls)}
+    # the whole simulate() call (set-up, loop, histories as arrays), as tvc sim makes it:
+    # both channels in this process, and one process per channel (tvc sim's default here)
+    for jobs in (1, 2):
+        walls, loops = [], []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            result = simulate(sc.channels, duration_s=20.0, jobs=jobs)
+            walls.append(time.perf_counter() - t0)
+            loops.append(result.meta['loop_wall_time_s'])
+        out[f'jobs{jobs}'] = {'sim_20s_two_channels_s': min(walls), 'sim_runs_s': walls,
+                              'loop_only_s': min(loops), 'real_time_factor': 20.0 / min(walls),
+                              'processes': result.meta['processes']}
     run = result.channels['pitch']
     # the recorded inputs as Python floats, as the loop and the nodes give them (numpy
     # scalars would make the arithmetic twice as slow)
@@ -136,8 +144,11 @@ def main() -> int:
     o = res['offline']
     print(f'machine: {res["machine"]["cpus"]} CPUs, load {load[0]:.2f} {load[1]:.2f} '
           f'{load[2]:.2f}')
-    print(f'tvc sim robust, 20 s, 2 channels: {o["sim_20s_two_channels_s"]:.3f} s '
-          f'(best of {args.repeats}; {o["real_time_factor"]:.0f}x real time)')
+    for jobs in (1, 2):
+        j = o[f'jobs{jobs}']
+        print(f'tvc sim robust, 20 s, 2 channels in {j["processes"]} process(es): '
+              f'{j["sim_20s_two_channels_s"]:.3f} s (best of {args.repeats}; '
+              f'{j["real_time_factor"]:.0f}x real time; the loop alone {j["loop_only_s"]:.3f} s)')
     print(f'SMC law: {o["law_us_per_channel_step"]:.2f} us per channel-step; with guard and '
           f'supervision: {o["node_step_us_per_channel_step"]:.2f} us')
     for clock, e in res.get('ros', {}).items():

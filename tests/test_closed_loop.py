@@ -9,7 +9,7 @@ import pytest
 
 from tvc_core.analysis import divergence_rate, zero_dynamics_roots
 from tvc_core.metrics import channel_metrics, trace_of_run
-from tvc_core.params import ReferenceParams
+from tvc_core.params import ParameterError, ReferenceParams
 from tvc_core.scenarios import scenario
 from tvc_core.sim import simulate
 from tvc_core.spec import check_spec
@@ -174,3 +174,48 @@ def test_stale_reference_is_replaced_by_a_hold():
     assert math.isfinite(out.torque_nm)
     cc.set_reference(ReferenceSample(5.0, -0.02))             # a fresh one takes over
     assert cc.reference_at(5.01)[0] == pytest.approx(-0.02)
+
+
+def test_channels_in_parallel_processes_give_the_same_run_to_the_bit():
+    from tvc_core.sim import _can_fork
+    assert _can_fork(), 'the test process has other threads: the run would not fork'
+    sc = scenario('robust')
+    one = simulate(sc.channels, duration_s=1.0, seed=3)
+    two = simulate(sc.channels, duration_s=1.0, seed=3, jobs=2)
+    assert (one.meta['processes'], two.meta['processes']) == (1, 2)
+    for ch in CHANNELS:
+        a, b = one.channels[ch], two.channels[ch]
+        for field in ('t', 'ref', 'state', 'measured', 'command_nm', 'applied_nm',
+                      'friction_nm', 'adaptive'):
+            assert np.array_equal(getattr(a, field), getattr(b, field)), (ch, field)
+        assert all(np.array_equal(a.internals[k], b.internals[k], equal_nan=True)
+                   for k in a.internals)
+
+
+def test_a_diverging_channel_stops_the_run_alike_in_one_process_or_two(monkeypatch):
+    """Every channel stops after the sample at which one of them stopped being finite, as
+    one loop over all channels does, and the run says which."""
+    from tvc_core import sim
+    sc = scenario('robust')
+    yaw_cfg = sc.channels['yaw']
+    advance = sim.ChannelLoop.advance
+
+    def poisoned(self, command_nm, time_s=None):
+        applied = advance(self, command_nm, time_s)
+        if self.cfg is yaw_cfg and self.k == 300:
+            self.plant.x = [math.nan] * 4
+        return applied
+    monkeypatch.setattr(sim.ChannelLoop, 'advance', poisoned)
+    runs = [simulate(sc.channels, duration_s=1.0, jobs=j) for j in (1, 2)]
+    assert [r.meta['processes'] for r in runs] == [1, 2]
+    for r in runs:
+        assert r.diverged == 'yaw: state not finite at t = 0.299000 s'
+        assert {len(r.channels[ch].t) for ch in CHANNELS} == {300}
+    assert np.array_equal(runs[0].channels['pitch'].state, runs[1].channels['pitch'].state)
+
+
+def test_jobs_must_be_a_positive_integer():
+    sc = scenario('step')
+    for bad in (0, -1, 1.5):
+        with pytest.raises(ParameterError, match='jobs'):
+            simulate(sc.channels, duration_s=0.01, jobs=bad)

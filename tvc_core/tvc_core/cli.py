@@ -127,6 +127,10 @@ def verb_sim(subparsers) -> None:
                    help='rate of the reference samples (default 100)')
     p.add_argument('--substeps', type=int, default=64,
                    help='exact sub-intervals of a sample in which the plant changes region')
+    p.add_argument('--jobs', type=int, default=None, metavar='N',
+                   help='processes to step the channels in (they share nothing but the '
+                   'clock; the run is the same to the bit); default: one per channel, up to '
+                   'the number of CPUs')
     p.add_argument('--out', metavar='DIR', help='write DIR/ as a bag (metadata.yaml, '
                    'DIR_0.mcap) with figures/ and metrics.json')
     p.add_argument('--json', action='store_true', help='print exactly one JSON object')
@@ -146,15 +150,17 @@ def _run_sim(args) -> int:
             c.sensors, rate_hz=max(c.sensors.rate_hz, args.rate)))
             for n, c in channels.items()}
     duration = sc.duration_s if args.duration is None else args.duration
+    jobs = min(len(channels), os.cpu_count() or 1) if args.jobs is None else args.jobs
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter('always')
         result = simulate(channels, controller=args.controller, rate_hz=args.rate,
                           duration_s=duration, seed=args.seed,
                           autopilot_rate_hz=args.autopilot_rate, substeps=args.substeps,
-                          literal_gains=sc.literal_gains, scenario=args.scenario)
+                          literal_gains=sc.literal_gains, scenario=args.scenario, jobs=jobs)
     header = {'source': 'tvc sim', 'scenario': args.scenario, 'controller': args.controller,
               'rate_hz': args.rate, 'sensors': args.sensors, 'seed': args.seed,
-              'duration_s': duration, 'wall_time_s': round(result.wall_time_s, 4)}
+              'duration_s': duration, 'wall_time_s': round(result.wall_time_s, 4),
+              'processes': result.meta['processes']}
     if result.diverged:
         header['diverged'] = result.diverged
     obj = report_object(header, result.channels, args.scenario)

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import gc
 import math
+from array import array
 import time as _time
 import warnings
 from dataclasses import dataclass, field
@@ -193,44 +194,166 @@ def simulate(configs: dict[str, ChannelConfig], *, controller: str = 'smc',
              rate_hz: float = 1000.0, duration_s: float = 20.0, seed: int = 0,
              autopilot_rate_hz: float = 100.0, substeps: int = 64,
              literal_gains: PaperGains | None = None, scenario: str = 'custom',
-             delay_samples: int = 1, record_adaptive: bool = True) -> SimResult:
+             delay_samples: int = 1, record_adaptive: bool = True,
+             jobs: int = 1) -> SimResult:
     """Run the closed loop of every channel in ``configs`` for ``duration_s``.
 
     Returns a :class:`SimResult`. A run whose state leaves the finite numbers stops early and
     says so in ``diverged``.
+
+    The channels share nothing but the clock, so with ``jobs`` > 1 they are stepped in up to
+    ``jobs`` forked processes at once; the result is the same, to the bit, as with
+    ``jobs=1``. Forking is skipped (the run stays in this process) where it is not safe: a
+    process with other Python threads running (an rclpy executor, say) or a platform without
+    ``fork``.
     """
+    call0 = _time.perf_counter()
     if not (rate_hz > 0.0 and math.isfinite(rate_hz)):
         raise ParameterError(f'rate_hz = {rate_hz!r}: must be a positive, finite rate')
     if not (duration_s > 0.0 and math.isfinite(duration_s)):
         raise ParameterError(f'duration_s = {duration_s!r}: must be positive and finite')
+    if not (isinstance(jobs, int) and jobs >= 1):
+        raise ParameterError(f'jobs = {jobs!r}: must be an integer >= 1')
     T = 1.0 / rate_hz
     n = int(round(duration_s * rate_hz)) + 1
     ap_every = decimation(rate_hz, autopilot_rate_hz, 'autopilot_rate_hz')
     seeds = sensor_seeds(seed, len(configs))
     names = list(configs)
     from .supervisor import ChannelController
-    loops, ctrls, profiles = [], [], []
+    channel_setups = []
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter('always')
         for name, sd in zip(names, seeds):
             cfg = configs[name]
-            loops.append(ChannelLoop(cfg, T, sd, substeps, delay_samples))
-            ctrls.append(ChannelController(controller, cfg, T, literal_gains, delay_samples))
-            profiles.append(Profile(cfg.reference, cfg.actuator.nozzle_limit_rad))
+            channel_setups.append((name, ChannelLoop(cfg, T, sd, substeps, delay_samples),
+                                   ChannelController(controller, cfg, T, literal_gains,
+                                                     delay_samples),
+                                   Profile(cfg.reference, cfg.actuator.nozzle_limit_rad)))
     messages = [str(w.message) for w in caught]
-    rows = {name: [] for name in names}
-    inner = {name: [] for name in names}
-    adapt = {name: [] for name in names}
+    groups = [channel_setups[i::jobs] for i in range(min(jobs, len(names)))]
+    if len(groups) > 1 and not _can_fork():
+        groups = [channel_setups]
+    loop0 = _time.perf_counter()
+    results = _run_groups(groups, n, T, ap_every, record_adaptive)
+    loop_wall = _time.perf_counter() - loop0
+    histories = {}
+    for part in results:
+        histories.update(part['channels'])
+    # as one loop over all channels would: stop after the first sample any channel diverged
+    stops = [(part['stopped_at'], part['diverged']) for part in results
+             if part['stopped_at'] is not None]
     diverged = ''
+    rows_kept = n
+    if stops:
+        first = min(k for k, _ in stops)
+        rows_kept = first + 1
+        failed = {name for k, why in stops if k == first for name in why}
+        diverged = next(f'{name}: state not finite at t = {first * period_ns(T) * 1e-9:.6f} s'
+                        for name in reversed(names) if name in failed)
+    channels = {}
+    for name, loop, _, _ in channel_setups:
+        cfg = configs[name]
+        a, ins, adaptive, stop_hits = histories[name]
+        a, ins, adaptive = a[:rows_kept], ins[:rows_kept], adaptive[:rows_kept]
+        plant = loop.plant
+        channels[name] = ChannelRun(
+            name=name, t=a[:, 0], ref=a[:, 1:4], state=a[:, 4:8], measured=a[:, 8:10],
+            command_nm=a[:, 10], applied_nm=a[:, 11], disturbance_nm=a[:, 12],
+            at_stop=a[:, 13], friction_nm=plant.friction_nm(a[:, 4:8].T),
+            shaft_torque_nm=plant.transmitted_torque_nm(a[:, 4:8].T),
+            internals={key: ins[:, i] for i, key in enumerate(INTERNAL_NAMES)},
+            adaptive=adaptive if record_adaptive else np.zeros((0, 0)),
+            torque_constant_nm_per_a=cfg.actuator.torque_constant_nm_per_a,
+            torque_limit_nm=cfg.actuator.torque_limit_nm,
+            nozzle_limit_rad=cfg.actuator.nozzle_limit_rad,
+            moment_arm_m=cfg.actuator.moment_arm_m,
+            reference_profile=cfg.reference.profile,
+            reference_amplitude_rad=cfg.reference.amplitude_rad,
+            reference_start_s=cfg.reference.start_s,
+            stop_hits=stop_hits)
+    return SimResult(scenario=scenario, controller=controller, rate_hz=rate_hz,
+                     sensors=configs[names[0]].sensors.model, seed=seed,
+                     duration_s=duration_s, channels=channels,
+                     wall_time_s=_time.perf_counter() - call0, diverged=diverged,
+                     meta={'warnings': messages, 'autopilot_rate_hz': autopilot_rate_hz,
+                           'substeps': substeps, 'delay_samples': delay_samples,
+                           'processes': len(groups), 'loop_wall_time_s': loop_wall})
+
+
+def _can_fork() -> bool:
+    """Whether a fork now is safe: a platform with fork and no other Python thread alive
+    (a forked child keeps only the calling thread; locks held by others would stay held)."""
+    import multiprocessing
+    import threading
+    return ('fork' in multiprocessing.get_all_start_methods()
+            and threading.active_count() == 1)
+
+
+def _run_groups(groups: list, n: int, T: float, ap_every: int,
+                record_adaptive: bool) -> list[dict]:
+    """Step each group of channels; the first here, the others in forked children."""
+    if len(groups) == 1:
+        return [_run_channels(groups[0], n, T, ap_every, record_adaptive)]
+    import multiprocessing
+    ctx = multiprocessing.get_context('fork')
+    children = []
+    try:
+        for group in groups[1:]:
+            receive, send = ctx.Pipe(duplex=False)
+            proc = ctx.Process(target=_child, args=(send, group, n, T, ap_every,
+                                                    record_adaptive), daemon=True)
+            proc.start()
+            send.close()
+            children.append((proc, receive))
+        results = [_run_channels(groups[0], n, T, ap_every, record_adaptive)]
+        for proc, receive in children:
+            try:
+                status, payload = receive.recv()
+            except EOFError:
+                proc.join()
+                raise RuntimeError(f'a simulation process ended without a result (exit code '
+                                   f'{proc.exitcode})') from None
+            if status != 'ok':
+                raise RuntimeError(f'a simulation process failed: {payload}')
+            results.append(payload)
+        return results
+    finally:
+        for proc, receive in children:
+            receive.close()
+            proc.join(timeout=5.0)
+            if proc.is_alive():
+                proc.kill()
+                proc.join()
+
+
+def _child(send, group, n, T, ap_every, record_adaptive) -> None:
+    try:
+        result = ('ok', _run_channels(group, n, T, ap_every, record_adaptive))
+    except BaseException as exc:                  # reported to the parent, which raises
+        result = ('error', f'{type(exc).__name__}: {exc}')
+    send.send(result)
+    send.close()
+
+
+def _run_channels(group: list, n: int, T: float, ap_every: int,
+                  record_adaptive: bool) -> dict:
+    """The loop itself, over the channels of ``group``, sample by sample; the histories as
+    arrays, and the sample at which a state stopped being finite (``None`` if none did)."""
+    # histories as C doubles: the loop's floats are freed and reused as it goes, instead of
+    # millions of them held until the end
+    rows = {name: array('d') for name, *_ in group}
+    inner = {name: array('d') for name, *_ in group}
+    adapt = {name: array('d') for name, *_ in group}
+    diverged = []
+    stopped_at = None
     # The loop makes no reference cycles; the cyclic collector would only walk the growing
     # histories again and again (a tenth of the run time), so it waits until the end.
     gc_was_enabled = gc.isenabled()
     gc.disable()
     try:
-        wall0 = _time.perf_counter()
-        steps = [(name, loop, loop.plant, ctrl, profile, rows[name].append,
-                  inner[name].append, adapt[name].append)
-                 for name, loop, ctrl, profile in zip(names, loops, ctrls, profiles)]
+        steps = [(name, loop, loop.plant, ctrl, profile, rows[name].extend,
+                  inner[name].extend, adapt[name].extend)
+                 for name, loop, ctrl, profile in group]
         step_ns = period_ns(T)
         for k in range(n):
             t = k * step_ns * 1e-9
@@ -250,37 +373,18 @@ def simulate(configs: dict[str, ChannelConfig], *, controller: str = 'smc',
                     adaptive(ctrl.adaptive_parameters)
                 xs = plant.x
                 if not math.isfinite(xs[0] + xs[1] + xs[2] + xs[3]):
-                    diverged = f'{name}: state not finite at t = {t:.6f} s'
+                    diverged.append(name)
             if diverged:
+                stopped_at = k
                 break
-        wall = _time.perf_counter() - wall0
+        channels = {}
+        for name, loop, ctrl, _ in group:
+            a = np.frombuffer(rows[name], dtype=float).reshape(-1, 14)
+            channels[name] = (
+                a, np.frombuffer(inner[name], dtype=float).reshape(len(a), len(INTERNAL_NAMES)),
+                np.frombuffer(adapt[name], dtype=float).reshape(len(a), -1) if record_adaptive
+                else np.zeros((0, 0)), loop.plant.stop_hits)
     finally:
         if gc_was_enabled:
             gc.enable()
-    channels = {}
-    for c, name in enumerate(names):
-        cfg = configs[name]
-        plant = loops[c].plant
-        a = np.array(rows[name], dtype=float).reshape(-1, 14)
-        ins = np.array(inner[name], dtype=float).reshape(len(a), len(INTERNAL_NAMES))
-        channels[name] = ChannelRun(
-            name=name, t=a[:, 0], ref=a[:, 1:4], state=a[:, 4:8], measured=a[:, 8:10],
-            command_nm=a[:, 10], applied_nm=a[:, 11], disturbance_nm=a[:, 12],
-            at_stop=a[:, 13], friction_nm=plant.friction_nm(a[:, 4:8].T),
-            shaft_torque_nm=plant.transmitted_torque_nm(a[:, 4:8].T),
-            internals={key: ins[:, i] for i, key in enumerate(INTERNAL_NAMES)},
-            adaptive=np.array(adapt[name], dtype=float) if record_adaptive else np.zeros((0, 0)),
-            torque_constant_nm_per_a=cfg.actuator.torque_constant_nm_per_a,
-            torque_limit_nm=cfg.actuator.torque_limit_nm,
-            nozzle_limit_rad=cfg.actuator.nozzle_limit_rad,
-            moment_arm_m=cfg.actuator.moment_arm_m,
-            reference_profile=cfg.reference.profile,
-            reference_amplitude_rad=cfg.reference.amplitude_rad,
-            reference_start_s=cfg.reference.start_s,
-            stop_hits=loops[c].plant.stop_hits)
-    return SimResult(scenario=scenario, controller=controller, rate_hz=rate_hz,
-                     sensors=configs[names[0]].sensors.model, seed=seed,
-                     duration_s=duration_s, channels=channels, wall_time_s=wall,
-                     diverged=diverged,
-                     meta={'warnings': messages, 'autopilot_rate_hz': autopilot_rate_hz,
-                           'substeps': substeps, 'delay_samples': delay_samples})
+    return {'channels': channels, 'stopped_at': stopped_at, 'diverged': diverged}
