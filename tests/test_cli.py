@@ -101,3 +101,27 @@ def test_interface_table_lists_every_topic():
     assert proc.returncode == 0
     for t in TOPICS:
         assert f'`{t.name}`' in proc.stdout and t.type in proc.stdout
+
+
+def test_text_report_puts_the_timing_in_lines_of_its_own():
+    """A HIL report's timing (nested figures) reads as three lines, not one dict dump."""
+    import io
+    from tvc_core.cli import print_report
+    obj = {'source': 'tvc report', 'scenario': 'robust',
+           'channels': {'pitch': {'max_abs_error_deg': 0.04}},
+           'timing': {'scenario': {'rate_hz': 995.4, 'rate_error_pct': -0.46,
+                                   'longest_gap_ms': 6.46},
+                      'controller': {'mean_rate_hz': 995.6, 'period_p50_us': 1000.7,
+                                     'period_p99_us': 1322.5, 'period_max_us': 6457.9,
+                                     'deadline_misses': 114},
+                      'recorder': {'messages': 136369, 'drops': 0}}}
+    out = io.StringIO()
+    print_report(obj, out)
+    lines = out.getvalue().splitlines()
+    assert lines[0] == 'source tvc report, scenario robust'
+    assert 'controller over the scenario: 995.4 Hz (-0.46 %), longest gap between commands ' \
+           '6.46 ms' in lines
+    assert 'controller node, start to end: 995.6 Hz, period p50/p99/max 1000.7/1322.5/6457.9 ' \
+           'us, deadline misses 114' in lines
+    assert 'recorder 136369 messages, 0 dropped' in lines
+    assert not any('{' in line for line in lines)

@@ -388,19 +388,6 @@ def run_hil(args) -> int:
         print(json.dumps(obj))
     else:
         print_report(obj)
-        t = obj['timing']
-        c = t.get('controller') or {}
-        w = t.get('scenario') or {}
-        if w.get('rate_hz'):
-            print(f'controller over the scenario: {w["rate_hz"]} Hz ({w["rate_error_pct"]} %), '
-                  f'longest gap between commands {w["longest_gap_ms"]} ms')
-        if c:
-            print(f'controller node, start to end: {c.get("mean_rate_hz")} Hz, period '
-                  f'p50/p99/max {c.get("period_p50_us")}/{c.get("period_p99_us")}/'
-                  f'{c.get("period_max_us")} us, deadline misses {c.get("deadline_misses")}')
-        r = t.get('recorder') or {}
-        if r:
-            print(f'recorder {r.get("messages")} messages, {r.get("drops")} dropped')
         print(f'run directory {run_dir}')
     return status
 

@@ -62,7 +62,8 @@ def report_object(header: dict, channels: dict, scenario: str | None) -> dict:
 def print_report(obj: dict, stream=sys.stdout) -> None:
     """Human-readable form of :func:`report_object`."""
     head = ', '.join(f'{k} {v}' for k, v in obj.items()
-                     if k not in ('channels', 'spec', 'spec_met', 'warnings') and v is not None)
+                     if k not in ('channels', 'spec', 'spec_met', 'warnings', 'timing')
+                     and v is not None and not isinstance(v, dict))
     print(head, file=stream)
     keys = [k for k in next(iter(obj['channels'].values()))
             if k not in ('reference_kind', 'ground_truth')]
@@ -77,8 +78,28 @@ def print_report(obj: dict, stream=sys.stdout) -> None:
     for n, checks in obj.get('spec', {}).items():
         for rule, ok in checks.items():
             print(f'spec {n:6s} {rule:34s} {"pass" if ok else "FAIL"}', file=stream)
+    for line in _timing_lines(obj.get('timing') or {}):
+        print(line, file=stream)
     for w in obj.get('warnings', []):
         print(f'warning: {w}', file=stream)
+
+
+def _timing_lines(t: dict) -> list[str]:
+    """The timing a recorded HIL run carries (``tvc hil`` measures it), in three lines."""
+    lines = []
+    c = t.get('controller') or {}
+    w = t.get('scenario') or {}
+    if w.get('rate_hz'):
+        lines.append(f'controller over the scenario: {w["rate_hz"]} Hz ({w["rate_error_pct"]} %), '
+                     f'longest gap between commands {w["longest_gap_ms"]} ms')
+    if c:
+        lines.append(f'controller node, start to end: {c.get("mean_rate_hz")} Hz, period '
+                     f'p50/p99/max {c.get("period_p50_us")}/{c.get("period_p99_us")}/'
+                     f'{c.get("period_max_us")} us, deadline misses {c.get("deadline_misses")}')
+    r = t.get('recorder') or {}
+    if r:
+        lines.append(f'recorder {r.get("messages")} messages, {r.get("drops")} dropped')
+    return lines
 
 
 def _load_overrides(path: str, channels: dict) -> dict:
