@@ -198,3 +198,28 @@ def test_realtime_keeps_rate_and_meets_the_specification(realtime):
         assert w['gaps_over_5_ms'] > 0 or c['deadline_misses'] > 0, (report['spec'], timing)
         warnings.warn(f'realtime run missed the specification {report["spec"]} under timing '
                       f'misses: {timing}')
+
+
+def test_realtime_loops_keep_their_cycle_and_no_sample_leaves_early(realtime):
+    """The plant samples on the wall clock's millisecond grid (scenario time 0 on a sample),
+    the autopilot's points on the scenario's 10 ms grid, and no message leaves before the
+    time it is stamped with (a plant that took a sample early used to run a period ahead)."""
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import JointState
+    from trajectory_msgs.msg import JointTrajectory
+    from tvc_ros.messages import stamp_ns
+    out, report = realtime
+    reader = BagReader(str(out))
+    epoch = json.loads(reader.recorded_metadata['custom_data']['tvc'])['epoch_ns']
+    assert epoch % 1_000_000 == 0
+    for topic, kind, grid in (('/tvc/motor/joint_states', JointState, 1_000_000),
+                              ('/tvc/nozzle/joint_states', JointState, 1_000_000),
+                              ('/tvc/reference', JointTrajectory, 10_000_000)):
+        rows = np.array([(stamp_ns(deserialize_message(m.data, kind).header.stamp),
+                          m.publish_time_ns) for m in reader.messages(topic)], dtype=np.int64)
+        late = rows[rows[:, 0] >= epoch]
+        assert len(late) > 1000, topic
+        assert np.all((late[:, 0] - epoch) % grid == 0), topic
+        assert np.all(late[:, 1] >= late[:, 0]), (topic, int(np.min(late[:, 1] - late[:, 0])))
+    delays = report['timing']['plant']['command_delay_samples']
+    assert set(delays) <= {'1', '2', '3', '4+'} and sum(delays.values()) > 15000

@@ -26,6 +26,7 @@ from tvc_core.interface import nozzle_joint, RELIABLE
 from tvc_core.params import ChannelConfig, CHANNEL_NAMES
 from tvc_core.reference import Profile, ReferenceClampWarning
 from tvc_core.scenarios import scenario
+from tvc_core.timing import next_cycle_ns, sleep_until_ns
 from tvc_ros.messages import diagnostic_array, reference_message, stamp_ns, status
 from tvc_ros.params import declare, install_parameter_hooks, ParameterSet
 from tvc_ros.qos import profile, topic_profile
@@ -68,8 +69,13 @@ class AutopilotNode(Node):
         if lockstep:
             self.create_subscription(ClockMsg, '/clock', self._on_clock, profile(RELIABLE, 1000))
         else:
+            now = self.get_clock().now().nanoseconds
             if self.epoch_ns == 0:
-                self.epoch_ns = self.get_clock().now().nanoseconds
+                self.epoch_ns = now
+            # ticks on the scenario's grid (epoch + k periods), just after each point, as
+            # tvc sim samples the references: a timer of any other phase would let the
+            # controller learn of the start of a move up to a period late
+            sleep_until_ns(next_cycle_ns(now, self.period_ns, self.epoch_ns % self.period_ns))
             self.create_timer(1.0 / self.rate_hz, self._tick, clock=steady)
         self.create_timer(0.5, self._publish_diagnostics, clock=steady)
         profiles = ', '.join(f'{ch} {ps.value.reference.profile}'
@@ -96,7 +102,13 @@ class AutopilotNode(Node):
         self.published += 1
 
     def _tick(self) -> None:
-        ns = self.get_clock().now().nanoseconds
+        # the newest grid point: stamped and evaluated at its scheduled time, whatever the
+        # timer's wake-up latency (the controller extrapolates from the stamp)
+        now = self.get_clock().now().nanoseconds
+        ns = self.epoch_ns + (now - self.epoch_ns) // self.period_ns * self.period_ns
+        if ns == self.last_ns:
+            return
+        self.last_ns = ns
         self._publish(ns, (ns - self.epoch_ns) * 1e-9)
 
     def _on_clock(self, msg: ClockMsg) -> None:

@@ -30,6 +30,7 @@ import yaml
 from tvc_core.params import ChannelConfig, CHANNEL_NAMES, to_mapping
 from tvc_core.runbag import channel_constants, CUSTOM_KEY
 from tvc_core.scenarios import SCENARIOS, scenario
+from tvc_core.timing import next_cycle_ns
 
 __all__ = ['Bringup', 'NODES', 'node_parameters', 'verb_hil']
 
@@ -267,7 +268,10 @@ def run_hil(args) -> int:
     lockstep = args.clock == 'lockstep'
     b = Bringup(run_dir)
     stats = {n: b.path('stats', f'{n}.json') for n in NODES}
-    epoch_ns = 0 if lockstep else time.time_ns() + int(args.startup * 1e9)
+    # scenario time 0 on a sample of the plant (which samples at phase 0 of its periods), as
+    # in tvc sim
+    epoch_ns = 0 if lockstep else next_cycle_ns(time.time_ns() + int(args.startup * 1e9),
+                                                int(round(1e9 / args.rate)))
     custom = {'source': 'tvc hil', 'scenario': args.scenario, 'controller': args.controller,
               'clock': args.clock, 'seed': args.seed, 'rate_hz': args.rate,
               'sensors': args.sensors, 'duration_s': duration, 'epoch_ns': epoch_ns,
@@ -442,6 +446,8 @@ def timing_summary(stats: dict, rate_hz: float) -> dict:
             s = tm.get(src) or {}
             for q in ('p50', 'p99', 'max'):
                 entry[f'{name}_{q}_us'] = _r(s.get(q), 1)
+        if data.get('command_delay_samples'):
+            entry['command_delay_samples'] = data['command_delay_samples']
         if node == 'tvc_controller' and tm.get('mean_rate_hz'):
             entry['rate_error_pct'] = _r(100.0 * (tm['mean_rate_hz'] - rate_hz) / rate_hz, 3)
         out[key] = entry

@@ -40,7 +40,7 @@ from tvc_core.reference import ReferenceSample
 from tvc_core.scenarios import scenario
 from tvc_core.sensors import SensorSample
 from tvc_core.supervisor import ARMED, ChannelController, FAULT
-from tvc_core.timing import LoopStats
+from tvc_core.timing import LoopStats, next_cycle_ns, sleep_until_ns
 from tvc_ros.messages import (diagnostic_array, JointValues, MessageError, NamedValues,
                               parse_joint_positions, parse_reference, status)
 from tvc_ros.params import declare, install_parameter_hooks, ParameterSet
@@ -77,6 +77,11 @@ class ControllerNode(Node):
         self.ref_period_ns = int(round(1e9 * declare(
             self, 'lockstep_reference_period_s', 0.01, 'lockstep: period of the autopilot, to '
             'know which reference a step needs [s]', low=1e-6, high=10.0)))
+        self.cycle_phase = declare(self, 'cycle_phase', 0.5, 'realtime: where in each period '
+                                   '(counted on the wall clock from 1970) the control tick '
+                                   'falls, as a fraction of the period: after the samples the '
+                                   'plant takes at its cycle_phase (0), early enough for the '
+                                   'command to be in before its next one', low=0.0, high=0.999)
         self.stats_file = declare(self, 'stats_file', '', 'write timing statistics as JSON here '
                                   'on exit')
         self.lockstep = self.clock_mode == 'lockstep'
@@ -141,6 +146,9 @@ class ControllerNode(Node):
         self.states = [cc.state for cc in self.channels]
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         if not self.lockstep:
+            period_ns = int(round(self.T * 1e9))
+            sleep_until_ns(next_cycle_ns(self.get_clock().now().nanoseconds, period_ns,
+                                         int(self.cycle_phase * period_ns)))
             self.create_timer(self.T, self._tick, clock=self.steady)
         self.create_timer(0.5, self._publish_diagnostics, clock=self.steady)
         self.get_logger().info(f'{self.kind} at {self.rate_hz:g} Hz, {self.clock_mode}, '

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ['LoopStats', 'summary']
+__all__ = ['LoopStats', 'next_cycle_ns', 'sleep_until_ns', 'summary']
 
 
 def summary(values_s, scale: float = 1e6) -> dict:
@@ -75,3 +75,31 @@ class LoopStats:
             'latency_us': summary(self.latencies),
             'deadline_misses': self.misses,
         }
+
+
+def next_cycle_ns(now_ns: int, period_ns: int, phase_ns: int = 0) -> int:
+    """The first instant at or after ``now_ns`` that is ``phase_ns`` past a multiple of
+    ``period_ns`` (ns since the epoch of the clock).
+
+    Loops that start their timers at such instants keep a fixed phase to each other on one
+    clock (as a field bus's distributed clock places each device's cycle): the plant samples
+    at phase 0 and the controller computes later in the same period, so its command is in
+    before the plant's next sample whatever the order the processes started in.
+    """
+    if period_ns <= 0:
+        raise ValueError(f'period {period_ns} ns: must be positive')
+    return now_ns + (phase_ns - now_ns) % period_ns
+
+
+def sleep_until_ns(target_ns: int, spin_s: float = 0.0005) -> int:
+    """Wait until the wall clock (``time.time_ns``) reaches ``target_ns``: sleep, then spin the
+    last ``spin_s`` (a sleep may overshoot by a few hundred microseconds, and a timer created
+    just after inherits the error as its phase for the whole run). Returns the time reached."""
+    import time
+    rest = (target_ns - time.time_ns()) * 1e-9 - spin_s
+    if rest > 0.0:
+        time.sleep(rest)
+    now = time.time_ns()
+    while now < target_ns:
+        now = time.time_ns()
+    return now

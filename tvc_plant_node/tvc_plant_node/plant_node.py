@@ -35,7 +35,7 @@ from tvc_core.params import ChannelConfig, CHANNEL_NAMES
 from tvc_core.scenarios import scenario
 from tvc_core.sensors import sensor_seeds
 from tvc_core.sim import ChannelLoop
-from tvc_core.timing import LoopStats
+from tvc_core.timing import LoopStats, next_cycle_ns, sleep_until_ns
 from tvc_ros.messages import (clock_message, diagnostic_array, JointValues, MessageError,
                               NamedValues, status, stamp_ns)
 from tvc_ros.params import declare, install_parameter_hooks, ParameterSet
@@ -70,6 +70,11 @@ class PlantNode(Node):
         self.epoch_ns = declare(self, 'epoch_ns', 0, 'realtime: wall time [ns since 1970] at '
                                 'which scenario time (the disturbance schedule) is 0; 0 = when '
                                 'the node starts', low=0, high=2**63 - 1)
+        self.cycle_phase = declare(self, 'cycle_phase', 0.0, 'realtime: where in each period '
+                                   '(counted on the wall clock from 1970) the plant samples, as '
+                                   'a fraction of the period; the controller computes at its '
+                                   'own cycle_phase (0.5) of the same period', low=0.0,
+                                   high=0.999)
         self.command_timeout_s = declare(self, 'command_timeout_s', 0.05, 'drive watchdog: with '
                                          'no command for this long the torque is disabled [s]',
                                          read_only=False, low=0.001, high=10.0)
@@ -135,6 +140,10 @@ class PlantNode(Node):
         self.k = 0
         self.start_ns = None          # realtime: wall time of sample 0
         self.caught_up = 0            # realtime: samples integrated late, to keep up
+        self.early_ticks = 0          # realtime: ticks that came before their sample was due
+        # realtime: how old (in samples) the command each step applies is: 1 is the one sample
+        # of computation delay tvc sim models, more means the command came too late for it
+        self.command_delays: dict[str, int] = {}
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         if self.lockstep:
             from rosgraph_msgs.msg import Clock as ClockMsg
@@ -146,8 +155,13 @@ class PlantNode(Node):
             self.step_sent_wall = 0.0
             self.create_timer(0.05, self._lockstep_supervise, clock=self.steady)
         else:
+            now = self.get_clock().now().nanoseconds
             if self.epoch_ns == 0:
-                self.epoch_ns = self.get_clock().now().nanoseconds
+                self.epoch_ns = now
+            # samples at a fixed phase of the wall clock's periods (sample 0 at the first tick)
+            first = next_cycle_ns(now, self.period_ns, int(self.cycle_phase * self.period_ns))
+            sleep_until_ns(first)
+            self.start_ns = first + self.period_ns
             self.create_timer(self.T, self._realtime_tick, clock=self.steady)
         self.create_timer(0.5, self._publish_diagnostics, clock=self.steady)
         self.get_logger().info(
@@ -225,7 +239,9 @@ class PlantNode(Node):
         """Advance to the wall clock: one sample per period, catching up after a late tick.
 
         Samples are stamped with their scheduled time, so a late tick delays the publication
-        (the controller sees it as latency) but never stretches the simulated physics.
+        (the controller sees it as latency) but never stretches the simulated physics; a tick
+        whose sample a late tick already took publishes nothing, so no sample ever leaves
+        before its time.
         """
         self.stats.tick(time.perf_counter())
         t0 = time.perf_counter()
@@ -235,7 +251,10 @@ class PlantNode(Node):
         due = (now - self.start_ns) // self.period_ns + 1 - self.k   # samples owed
         if due > 1:
             self.caught_up += due - 1
-        for _ in range(max(1, due)):
+        if due < 1:
+            self.early_ticks += 1
+            return
+        for _ in range(due):
             self._realtime_step(self.start_ns + self.k * self.period_ns)
         self.stats.work(time.perf_counter() - t0)
 
@@ -254,6 +273,11 @@ class PlantNode(Node):
             self.watchdog_tripped = False
             self.get_logger().info('torque commands back: drive enabled')
         commands = self.commands if fresh else [0.0] * len(self.loops)
+        if fresh and self.command_stamp_ns is not None:
+            age = -(-(ns - self.command_stamp_ns) // self.period_ns)   # whole samples, ceil
+            if age >= 1:       # (a command stamped later than the last sample is no answer)
+                key = str(age) if age <= 3 else '4+'
+                self.command_delays[key] = self.command_delays.get(key, 0) + 1
         self._advance(ns, commands, (ns - self.epoch_ns) * 1e-9)
         self.k += 1
 
@@ -355,10 +379,11 @@ class PlantNode(Node):
         if self.stats_file:
             report = {'node': 'tvc_plant', 'clock_mode': self.clock_mode, 'steps': self.k,
                       'sensor_messages_published': self.published,
-                      'samples_caught_up': self.caught_up,
+                      'samples_caught_up': self.caught_up, 'early_ticks': self.early_ticks,
                       'watchdog_trips': self.watchdog_trips, 'rejected_commands': self.rejected,
                       'saturated_commands': self.saturations,
                       'stop_hits': [lp.plant.stop_hits for lp in self.loops],
+                      'command_delay_samples': dict(sorted(self.command_delays.items())),
                       'cpu_s': time.process_time(), 'timing': self.stats.report()}
             with open(self.stats_file, 'w', encoding='utf-8') as f:
                 json.dump(report, f, indent=2)
