@@ -116,6 +116,11 @@ def ros(duration: float) -> dict:
                 'period_p99_us', 'period_max_us', 'jitter_p50_us', 'jitter_p99_us',
                 'jitter_max_us', 'latency_p50_us', 'latency_p99_us', 'latency_max_us',
                 'work_p50_us', 'work_p99_us')})
+            delays = timing.get('plant', {}).get('command_delay_samples')
+            if delays:
+                total = sum(delays.values())
+                entry['command_delay_samples_pct'] = {k: 100.0 * v / total
+                                                      for k, v in delays.items()}
             if clock == 'lockstep':
                 p = timing.get('plant', {})
                 entry['steps'] = p.get('steps')

@@ -193,8 +193,10 @@ class PlantNode(Node):
         self.pub_truth.publish(self.msg_truth.fill(ns, pos, vel, effort))
         self.published += 1
 
-    def _advance(self, ns: int, commands: list[float], time_s: float) -> None:
-        """Integrate one sample; publish the loads of the interval [t_k, t_k+1)."""
+    def _advance(self, ns: int, commands: list[float], time_s: float,
+                 publish: bool = True) -> JointState:
+        """Integrate one sample; publish (unless ``publish`` is false) and return the loads
+        of the interval [t_k, t_k+1)."""
         values = []
         for c, loop in enumerate(self.loops):
             x = list(loop.plant.x)
@@ -211,7 +213,10 @@ class PlantNode(Node):
             values += [applied, loop.plant.transmitted_torque_nm(x), loop.plant.friction_nm(x),
                        loop.disturbance_nm, float(loop.plant.at_stop)]
         assert len(values) == len(SIM_LOAD_QUANTITIES) * len(self.loops)
-        self.pub_loads.publish(self.msg_loads.fill_values(ns, values))
+        msg = self.msg_loads.fill_values(ns, values)
+        if publish:
+            self.pub_loads.publish(msg)
+        return msg
 
     # ---- commands --------------------------------------------------------------------------
     def _on_command(self, msg: JointState) -> None:
@@ -320,18 +325,24 @@ class PlantNode(Node):
                                       f'{self.retransmit_s:g} s, republishing it')
             self._lockstep_publish()
 
-    def _lockstep_publish(self) -> None:
+    def _lockstep_publish(self, loads: JointState | None = None) -> None:
+        """The step's sensors first -- the controller waits for them -- then /clock and the
+        loads of the step before, which only the autopilot (every 10 ms) and the recorder
+        need: a step is a DDS round trip, and each publish on the way costs ~0.1 ms here."""
         ns = self.k * self.period_ns
-        self.pub_clock.publish(clock_message(ns))
         self._publish_sensors(ns)
+        self.pub_clock.publish(clock_message(ns))
+        if loads is not None:
+            self.pub_loads.publish(loads)
         self.step_sent_wall = time.monotonic()
 
     def _lockstep_step(self, efforts: list[float]) -> None:
         self.stats.tick(time.perf_counter())
         ns = self.k * self.period_ns
-        self._advance(ns, efforts, None)
+        loads = self._advance(ns, efforts, None, publish=False)
         self.k += 1
         if self.duration_s and self.k * self.period_ns > int(round(self.duration_s * 1e9)):
+            self.pub_loads.publish(loads)              # the loads of the last step
             for pub in (self.pub_motor, self.pub_nozzle, self.pub_truth, self.pub_loads,
                         self.pub_clock):
                 pub.wait_for_all_acked(Duration(seconds=4.0))   # heartbeats are 3 s apart
@@ -341,7 +352,7 @@ class PlantNode(Node):
             if not self.done.done():
                 self.done.set_result(0)
             return
-        self._lockstep_publish()
+        self._lockstep_publish(loads)
 
     # ---- health ----------------------------------------------------------------------------
     def _publish_diagnostics(self) -> None:
