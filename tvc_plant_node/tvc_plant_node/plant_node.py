@@ -8,11 +8,13 @@ Only the simulation's ground truth goes on the ``/tvc/sim/...`` topics.
 Clock modes
 -----------
 ``realtime``
-    A wall-clock timer at ``rate_hz`` integrates one sample per tick with the latest command,
-    as a drive applies its latest set-point; a command older than ``command_timeout_s`` is
-    dropped and the torque disabled (the drive's watchdog).
+    A wall-clock timer at ``rate_hz``, started at ``cycle_phase`` of the wall clock's periods,
+    integrates one sample per tick with the latest command, as a drive applies its latest
+    set-point; a command older than ``command_timeout_s`` is dropped and the torque disabled
+    (the drive's watchdog). Samples carry their scheduled time; a late tick catches up, and
+    none is published before its time.
 ``lockstep``
-    The plant owns time: it publishes /clock and the sensors of step k, waits for the
+    The plant owns time: it publishes the sensors of step k and /clock, waits for the
     controller's command stamped with step k, then integrates to k+1 -- with the command of
     step k-1, the one sample of computation delay ``tvc sim`` models. The run is deterministic
     and as fast as the loop allows; ``duration_s`` ends it.
