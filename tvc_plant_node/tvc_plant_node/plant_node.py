@@ -140,7 +140,7 @@ class PlantNode(Node):
         self.published = 0
         self.stats = LoopStats(self.T)
         self.k = 0
-        self.start_ns = None          # realtime: wall time of sample 0
+        self.start_ns = None          # realtime: wall time of sample 0 (set below)
         self.caught_up = 0            # realtime: samples integrated late, to keep up
         self.early_ticks = 0          # realtime: ticks that came before their sample was due
         # realtime: how old (in samples) the command each step applies is: 1 is the one sample
@@ -253,8 +253,6 @@ class PlantNode(Node):
         self.stats.tick(time.perf_counter())
         t0 = time.perf_counter()
         now = self.get_clock().now().nanoseconds
-        if self.start_ns is None:
-            self.start_ns = now
         due = (now - self.start_ns) // self.period_ns + 1 - self.k   # samples owed
         if due > 1:
             self.caught_up += due - 1
@@ -329,8 +327,9 @@ class PlantNode(Node):
 
     def _lockstep_publish(self, loads: JointState | None = None) -> None:
         """The step's sensors first -- the controller waits for them -- then /clock and the
-        loads of the step before, which only the autopilot (every 10 ms) and the recorder
-        need: a step is a DDS round trip, and each publish on the way costs ~0.1 ms here."""
+        loads of the interval just integrated, which only the autopilot (every 10 ms) and the
+        recorder need: a step is a DDS round trip, and each publish on the way costs about
+        0.1 ms on this machine."""
         ns = self.k * self.period_ns
         self._publish_sensors(ns)
         self.pub_clock.publish(clock_message(ns))
