@@ -158,23 +158,25 @@ class Rig:
         return fut.result()
 
 
-# The rig publishes from this test process, which a busy machine can stall for tens of
-# milliseconds; the sensor timeout is therefore 100 periods here (20 by default) so that only
-# the tests that silence the sensors on purpose see it expire.
-TIMEOUT_PERIODS = 100
+# The rig publishes from this test process, which a busy machine (CI runs the whole suite on
+# two cores) has stalled for up to 175 ms; the sensor timeout is therefore 1000 periods here
+# (50 by default) so that only the test that silences the sensors on purpose sees it expire,
+# and that test uses 200.
+TIMEOUT_PERIODS = 1000
+SILENCE_TIMEOUT_PERIODS = 200
 
 
-def controller(ctx, **params):
+def controller(ctx, timeout_periods=TIMEOUT_PERIODS, **params):
     from tvc_controller_node.controller_node import ControllerNode
-    params = {'auto_arm': True, 'pitch.supervisor.sensor_timeout_periods': TIMEOUT_PERIODS,
-              'yaw.supervisor.sensor_timeout_periods': TIMEOUT_PERIODS, **params}
+    params = {'auto_arm': True, 'pitch.supervisor.sensor_timeout_periods': timeout_periods,
+              'yaw.supervisor.sensor_timeout_periods': timeout_periods, **params}
     overrides = [Parameter(k, value=v) for k, v in params.items()]
     return Rig(ctx, ControllerNode(context=ctx, parameter_overrides=overrides))
 
 
 @pytest.fixture
-def armed(ctx):
-    rig = controller(ctx)
+def armed(ctx, request):
+    rig = controller(ctx, getattr(request, 'param', TIMEOUT_PERIODS))
     try:
         rig.run(0.3)
         assert rig.channel('pitch').state == 'armed', rig.channel('pitch').reason
@@ -225,6 +227,7 @@ def test_without_auto_arm_only_the_service_arms(ctx):
         rig.close()
 
 
+@pytest.mark.parametrize('armed', [SILENCE_TIMEOUT_PERIODS], indirect=True)
 def test_silent_sensors_give_zero_torque_within_the_timeout(armed):
     rig = armed
     rig.run(0.2, ref=0.02)                  # a 0.02 rad error: the law commands torque
@@ -233,7 +236,7 @@ def test_silent_sensors_give_zero_torque_within_the_timeout(armed):
     rig.spin(0.3)                           # the drive goes quiet
     zero = [t for t, e in torques_after(rig, t_last) if e == [0.0, 0.0]]
     assert zero, 'no zero-torque command after the sensors stopped'
-    timeout = TIMEOUT_PERIODS * 1e-3        # supervisor.sensor_timeout_periods x 1 ms
+    timeout = SILENCE_TIMEOUT_PERIODS * 1e-3   # supervisor.sensor_timeout_periods x 1 ms
     measured('sensors silent', time_to_zero_torque_ms=round((zero[0] - t_last) * 1e3, 1),
              timeout_ms=timeout * 1e3)
     # never before the timeout; after it within a period by design (the bound here leaves
