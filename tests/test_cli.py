@@ -104,7 +104,7 @@ def test_interface_table_lists_every_topic():
 
 
 def test_text_report_puts_the_timing_in_lines_of_its_own():
-    """A HIL report's timing (nested figures) reads as three lines, not one dict dump."""
+    """A HIL report's timing (nested figures) reads as lines of its own, not one dict dump."""
     import io
     from tvc_core.cli import print_report
     obj = {'source': 'tvc report', 'scenario': 'robust',
@@ -114,6 +114,7 @@ def test_text_report_puts_the_timing_in_lines_of_its_own():
                       'controller': {'mean_rate_hz': 995.6, 'period_p50_us': 1000.7,
                                      'period_p99_us': 1322.5, 'period_max_us': 6457.9,
                                      'deadline_misses': 114},
+                      'plant': {'command_delay_samples': {'1': 870, '2': 120, '3': 10}},
                       'recorder': {'messages': 136369, 'drops': 0}}}
     out = io.StringIO()
     print_report(obj, out)
@@ -124,4 +125,6 @@ def test_text_report_puts_the_timing_in_lines_of_its_own():
     assert 'controller node, start to end: 995.6 Hz, period p50/p99/max 1000.7/1322.5/6457.9 ' \
            'us, deadline misses 114' in lines
     assert 'recorder 136369 messages, 0 dropped' in lines
+    assert 'age of the command the drive applied: 1 sample 87.0 %, 2 samples 12.0 %, 3 samples ' \
+           '1.0 % (tvc sim: always 1)' in lines
     assert not any('{' in line for line in lines)

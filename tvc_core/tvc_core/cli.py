@@ -85,7 +85,7 @@ def print_report(obj: dict, stream=sys.stdout) -> None:
 
 
 def _timing_lines(t: dict) -> list[str]:
-    """The timing a recorded HIL run carries (``tvc hil`` measures it), in three lines."""
+    """The timing a recorded HIL run carries (``tvc hil`` measures it), a line per node."""
     lines = []
     c = t.get('controller') or {}
     w = t.get('scenario') or {}
@@ -96,6 +96,12 @@ def _timing_lines(t: dict) -> list[str]:
         lines.append(f'controller node, start to end: {c.get("mean_rate_hz")} Hz, period '
                      f'p50/p99/max {c.get("period_p50_us")}/{c.get("period_p99_us")}/'
                      f'{c.get("period_max_us")} us, deadline misses {c.get("deadline_misses")}')
+    delays = (t.get('plant') or {}).get('command_delay_samples') or {}
+    total = sum(delays.values())
+    if total:
+        lines.append('age of the command the drive applied: ' + ', '.join(
+            f'{k} sample{"" if k == "1" else "s"} {100.0 * v / total:.1f} %'
+            for k, v in delays.items()) + ' (tvc sim: always 1)')
     r = t.get('recorder') or {}
     if r:
         lines.append(f'recorder {r.get("messages")} messages, {r.get("drops")} dropped')
