@@ -189,10 +189,9 @@ def test_a_frozen_controller_and_a_frozen_plant_apply_no_stale_or_future_command
     by_stamp = dict(zip(cmd_stamps.tolist(), pitch_cmd.tolist()))
     epoch = json.loads(reader.custom_data[CUSTOM_KEY])['epoch_ns']
     for stamp, torque in zip(load_stamps.tolist(), applied.tolist()):
-        # within the scenario: as the run ends, the controller's last command can reach the
-        # plant and not the bag (its writer is gone before a loaded recorder acknowledged it;
-        # seen at load 9, 0.88 s after the end)
-        if torque != 0.0 and stamp <= epoch + 8 * 10**9:
+        # the whole run, its end included: a stopping controller waits for the recorder to
+        # acknowledge its last commands (tests/test_shutdown.py)
+        if torque != 0.0:
             sources = [by_stamp.get(stamp - k * period) for k in range(1, 11)]
             assert torque in sources, (stamp, torque)
     plant = json.loads((out / 'stats' / 'tvc_plant.json').read_text())

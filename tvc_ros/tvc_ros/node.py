@@ -14,6 +14,7 @@ import time
 from typing import Callable
 
 from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.publisher import Publisher
 from rclpy.task import Future
@@ -25,7 +26,10 @@ from tvc_core.timing import next_cycle_ns, sleep_until_ns
 
 from .messages import diagnostic_array
 
-__all__ = ['TvcNode']
+__all__ = ['TvcNode', 'SHUTDOWN_ACK_TIMEOUT_S']
+
+# how long a stopping node waits, in all, for its reliable readers to acknowledge what it sent
+SHUTDOWN_ACK_TIMEOUT_S = 2.0
 
 
 class TvcNode(Node):
@@ -118,6 +122,30 @@ class TvcNode(Node):
                 os.unlink(tmp)
             except OSError:
                 pass
+
+
+    def destroy_node(self) -> None:
+        """Wait for the reliable readers to acknowledge what the node published (within
+        :data:`SHUTDOWN_ACK_TIMEOUT_S` in all), then destroy it. A sample not yet acknowledged
+        (a recorder busy at the end of a run) is still in its writer's history, to be repaired
+        from there; destroying the writer loses it, and its reader sees no gap to count."""
+        unacknowledged = self.wait_for_acknowledgements(SHUTDOWN_ACK_TIMEOUT_S)
+        if unacknowledged:
+            self.get_logger().warning(
+                f'stopping with samples not acknowledged after {SHUTDOWN_ACK_TIMEOUT_S:g} s on '
+                f'{", ".join(unacknowledged)}: a reader (the recorder?) may miss the last of them')
+        super().destroy_node()
+
+    def wait_for_acknowledgements(self, timeout_s: float) -> list[str]:
+        """Wait until every reliable reader has acknowledged every sample of this node's
+        publishers, for at most ``timeout_s`` in all; the topics still waiting."""
+        deadline = time.monotonic() + timeout_s
+        waiting = []
+        for publisher in list(self.publishers):
+            left_s = max(0.0, deadline - time.monotonic())
+            if not publisher.wait_for_all_acked(Duration(nanoseconds=int(left_s * 1e9))):
+                waiting.append(publisher.topic_name)
+        return waiting
 
 
 class _GcPauses:

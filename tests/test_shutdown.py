@@ -1,0 +1,145 @@
+"""A node that stops keeps what it published: it waits, within a bound, for its reliable readers
+to acknowledge it before its writers go away.
+
+A reliable sample that a reader has not acknowledged is still in the writer's history, and is
+repaired from there; destroying the writer loses it. That is the end of every realtime run: the
+controller's last commands and the plant's last samples go out while a busy recorder is behind,
+and then the node is stopped, before the recorder. The test freezes the reader (SIGSTOP) while
+a node's last samples go out, stops the node, and lets the reader go on once the node has exited
+or half the node's bound has passed: a node that does not wait has exited by then (its writer's
+samples gone with it: the reader gets none of them), a node that waits gets the acknowledgements
+it waits for.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+from tvc_ros.node import SHUTDOWN_ACK_TIMEOUT_S
+
+
+BURST = 200          # 1 kB samples: more than a frozen reader's transport keeps for it
+TOPIC = '/tvc_test/burst'
+
+PUBLISHER = f'''
+import signal, sys
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from std_msgs.msg import String
+from tvc_ros.node import TvcNode
+from tvc_ros.runner import run
+
+
+class Burst(TvcNode):
+    """Publishes {BURST} reliable samples on SIGUSR1, then waits to be stopped."""
+
+    def __init__(self):
+        super().__init__('burst')
+        self.pub = self.create_publisher(String, {TOPIC!r}, QoSProfile(
+            depth={BURST}, reliability=ReliabilityPolicy.RELIABLE))
+        self.go = self.matched = False
+        signal.signal(signal.SIGUSR1, lambda *_: setattr(self, 'go', True))
+        self.create_timer(0.02, self.tick)
+
+    def tick(self):
+        if not self.matched and self.pub.get_subscription_count():
+            self.matched = True
+            print('matched', flush=True)
+        if self.go:
+            self.go = False
+            sample = String(data='x' * 1000)
+            for _ in range({BURST}):
+                self.pub.publish(sample)
+            print('sent', flush=True)
+
+
+sys.exit(run(Burst, 'burst'))
+'''
+
+SUBSCRIBER = f'''
+import signal
+import rclpy
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from std_msgs.msg import String
+from tvc_ros.runner import ros_environment
+
+ros_environment()
+rclpy.init()
+node = rclpy.create_node('burst_reader')
+received = []
+node.create_subscription(String, {TOPIC!r}, lambda m: received.append(1), QoSProfile(
+    depth={BURST}, reliability=ReliabilityPolicy.RELIABLE))
+stop = []
+signal.signal(signal.SIGINT, lambda *_: stop.append(1))
+while not stop:
+    rclpy.spin_once(node, timeout_sec=0.05)
+print(len(received), flush=True)
+'''
+
+
+def _start(code: str, **kwargs) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, '-c', code], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=dict(os.environ), **kwargs)
+
+
+def _wait_line(proc: subprocess.Popen, want: str, timeout_s: float) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        line = proc.stdout.readline()
+        if line.strip() == want:
+            return
+        if not line and proc.poll() is not None:
+            break
+    raise AssertionError(f'no {want!r} from the publisher: {proc.stderr.read()[-2000:]}')
+
+
+def _stopping_publisher_with_frozen_reader(resume: bool):
+    """Publish a burst while the reader is frozen, stop the publisher as tvc hil does (SIGINT),
+    let the reader go on (if ``resume``) when the publisher has exited or half its bound has
+    passed, whichever comes first; (samples received, seconds the publisher took to exit, its
+    log)."""
+    reader = _start(SUBSCRIBER)
+    publisher = _start(PUBLISHER)
+    try:
+        _wait_line(publisher, 'matched', 60.0)
+        time.sleep(0.5)                     # the reader's side of the match, too
+        reader.send_signal(signal.SIGSTOP)
+        publisher.send_signal(signal.SIGUSR1)
+        _wait_line(publisher, 'sent', 30.0)
+        t_stop = time.monotonic()
+        publisher.send_signal(signal.SIGINT)
+        if resume:
+            try:
+                publisher.wait(timeout=SHUTDOWN_ACK_TIMEOUT_S / 2)
+            except subprocess.TimeoutExpired:
+                pass
+            reader.send_signal(signal.SIGCONT)
+        publisher.wait(timeout=30.0)
+        took_s = time.monotonic() - t_stop
+        reader.send_signal(signal.SIGCONT)
+        time.sleep(1.0)                     # whatever is still on its way
+        reader.send_signal(signal.SIGINT)
+        out, _ = reader.communicate(timeout=30.0)
+        return int(out.split()[-1]), took_s, publisher.stderr.read()
+    finally:
+        for proc in (reader, publisher):
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGCONT)
+                proc.kill()
+                proc.wait()
+
+
+def test_a_stopping_node_waits_for_a_busy_reader_and_loses_nothing():
+    received, took_s, log = _stopping_publisher_with_frozen_reader(resume=True)
+    assert received == BURST, (f'the reader got {received} of the {BURST} samples the node '
+                               f'published before it was stopped; its log: {log[-1000:]}')
+    assert took_s < SHUTDOWN_ACK_TIMEOUT_S + 10.0
+
+
+def test_a_stopping_node_waits_no_longer_than_its_bound_and_says_what_may_be_lost():
+    received, took_s, log = _stopping_publisher_with_frozen_reader(resume=False)
+    assert took_s < SHUTDOWN_ACK_TIMEOUT_S + 10.0, f'the node took {took_s:.1f} s to stop'
+    assert TOPIC in log and 'not acknowledged' in log, log[-1000:]
