@@ -58,14 +58,17 @@ def offline(repeats: int) -> dict:
         out[f'jobs{jobs}'] = {'sim_20s_two_channels_s': min(walls), 'sim_runs_s': walls,
                               'loop_only_s': min(loops), 'real_time_factor': 20.0 / min(walls),
                               'processes': result.meta['processes']}
-    # the whole command, as a user runs it: a new process each time
+    # the whole command, as a user runs it: a new process each time, with the bytecode caches
+    # an installed package has (a shell with PYTHONDONTWRITEBYTECODE, as some CI images set,
+    # would recompile every module on every run); one run first writes them
+    env = {k: v for k, v in os.environ.items() if k != 'PYTHONDONTWRITEBYTECODE'}
+    command = [sys.executable, '-m', 'tvc_core.cli', 'sim', '--scenario', 'robust', '--json']
     whole = []
-    for _ in range(repeats):
+    for _ in range(repeats + 1):
         t0 = time.perf_counter()
-        subprocess.run([sys.executable, '-m', 'tvc_core.cli', 'sim', '--scenario', 'robust',
-                        '--json'], check=True, capture_output=True)
+        subprocess.run(command, check=True, capture_output=True, env=env)
         whole.append(time.perf_counter() - t0)
-    out['tvc_sim_process_s'] = sorted(whole)
+    out['tvc_sim_process_s'] = sorted(whole[1:])
     run = result.channels['pitch']
     # the recorded inputs as Python floats, as the loop and the nodes give them (numpy
     # scalars would make the arithmetic twice as slow)
