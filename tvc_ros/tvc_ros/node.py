@@ -123,7 +123,6 @@ class TvcNode(Node):
             except OSError:
                 pass
 
-
     def destroy_node(self) -> None:
         """Wait for the reliable readers to acknowledge what the node published (within
         :data:`SHUTDOWN_ACK_TIMEOUT_S` in all), then destroy it. A sample not yet acknowledged
