@@ -164,13 +164,20 @@ class ControllerNode(TvcNode):
         return response
 
     # ---- outputs -----------------------------------------------------------------------------
-    def _publish(self, outputs) -> None:
+    def _publish(self, outputs) -> int | None:
+        """Publish the outputs, each command before its internals: the drive waits for the
+        command (before its next sample in realtime, to integrate in lockstep), the internals
+        only go to the log. The wall-clock time just after the last command went out [ns]
+        (None: no command)."""
+        sent_ns = None
         for out in outputs:
-            if out.state_values is not None:
-                self.pub_state.publish(self.encode_state(out.stamp_ns, out.state_values))
             if out.send_command:
                 self.pub_cmd.publish(self.encode_cmd(out.stamp_ns, effort=out.torques_nm))
+                sent_ns = time.time_ns()
+            if out.state_values is not None:
+                self.pub_state.publish(self.encode_state(out.stamp_ns, out.state_values))
         self.log_events(self.loop.events)
+        return sent_ns
 
     def _check_drive_commander_topic(self, now_s: float) -> None:
         """Once the drive's samples flow, its endpoints are known: a drive with no publisher on
@@ -191,9 +198,9 @@ class ControllerNode(TvcNode):
                 self._offer(which, data, now_ns, now_s)
         self._check_drive_commander_topic(now_s)
         outputs = self.loop.tick(now_s)
-        self._publish(outputs)
-        if outputs and outputs[-1].state_values is not None:
-            self.stats.latency(max(0.0, (time.time_ns() - outputs[-1].stamp_ns) * 1e-9))
+        sent_ns = self._publish(outputs)
+        if sent_ns is not None and outputs[-1].state_values is not None:   # not a held command
+            self.stats.latency(max(0.0, (sent_ns - outputs[-1].stamp_ns) * 1e-9))
         self.stats.work(time.perf_counter() - t0)
 
     def _on_lockstep_sensor(self, which: str, data: bytes) -> None:
