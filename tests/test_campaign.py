@@ -14,7 +14,7 @@ import pytest
 import yaml
 
 from tvc_core import campaign
-from tvc_core.campaign import draw, parse_spec, run_campaign
+from tvc_core.campaign import draw, load_spec, parse_spec, run_campaign
 from tvc_core.cli import main
 from tvc_core.params import ParameterError
 
@@ -220,6 +220,45 @@ def test_an_interrupted_campaign_resumes_where_it_stopped(
     assert resumed.drop_columns(['command']).equals(table.drop_columns(['command']))
     with pytest.raises(Exception, match='holds a campaign of another spec'):
         run_campaign(spec_of(seed=8), out, jobs=1, progress=False)
+
+
+def test_a_params_file_tunes_the_controllers_of_a_spec(tmp_path, capsys):
+    """tvc campaign SPEC --params FILE: FILE's overrides on top of the spec's own ``params``
+    (a key in both takes FILE's value), as if they had been written into the spec; the rows
+    reproduce with them, and a campaign directory refuses to resume with other ones."""
+    spec_file = tmp_path / 'small.yaml'
+    spec_file.write_text(yaml.safe_dump({**SMALL, 'runs': 2, 'controllers': ['smc'],
+                                         'params': {'common': {'smc': {'k': 12.0,
+                                                                       'eta': 30.0}}}},
+                                        sort_keys=False))
+    tuned = tmp_path / 'tuned.yaml'
+    tuned.write_text('common:\n  smc:\n    eta: 45.0\n    friction_bound_nm: 100.0\n'
+                     'yaw:\n  smc:\n    k_prime: 0.9\n')
+    merged = {'common': {'smc': {'k': 12.0, 'eta': 45.0, 'friction_bound_nm': 100.0}},
+              'yaw': {'smc': {'k_prime': 0.9}}}
+    spec = load_spec(str(spec_file), str(tuned))
+    assert spec.params == merged
+    assert spec == parse_spec({**SMALL, 'runs': 2, 'controllers': ['smc'], 'params': merged},
+                              source=spec.source)
+    assert load_spec(str(spec_file)).params == {'common': {'smc': {'k': 12.0, 'eta': 30.0}}}
+    out = tmp_path / 'tuned-campaign'
+    assert main(['campaign', str(spec_file), '--params', str(tuned), '--out', str(out),
+                 '--json']) == 0
+    assert yaml.safe_load((out / 'params.yaml').read_text()) == merged
+    row = pq.read_table(out / 'runs.parquet').to_pylist()[0]
+    capsys.readouterr()
+    assert main(shlex.split(row['command'])[1:]) == 0
+    printed = json.loads(capsys.readouterr().out)
+    assert printed['channels']['yaw']['max_abs_error_deg'] == row['yaw.max_abs_error_deg']
+    assert main(['campaign', str(spec_file), '--out', str(out)]) == 2
+    assert 'holds a campaign of another spec' in capsys.readouterr().err
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('common:\n  smc:\n    etta: 1.0\n')
+    assert main(['campaign', str(spec_file), '--params', str(bad), '--out',
+                 str(tmp_path / 'never')]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f'tvc campaign: error: {bad}: common.smc.etta: unknown parameter')
+    assert '\n' not in err and not (tmp_path / 'never').exists()
 
 
 def test_plant_params_reach_the_run_the_bag_and_the_report(tmp_path, capsys):

@@ -126,12 +126,34 @@ class CampaignSpec:
 
 # ---- the spec ---------------------------------------------------------------------------------
 
-def load_spec(path: str) -> CampaignSpec:
-    """Read and validate a spec file; ParameterError names the file and the key."""
+def load_spec(path: str, params_path: str = '') -> CampaignSpec:
+    """Read and validate a spec file, with the overrides of the ``--params`` file
+    ``params_path`` (if given) on top of its ``params``: a key in both takes the file's value,
+    as if it had been written into the spec. ParameterError names the file and the key."""
+    data = read_yaml(path)
+    if params_path:
+        extra = read_yaml(params_path)
+        scenario = data.get('scenario') if isinstance(data, dict) else None
+        if scenario in SCENARIOS:        # else the spec's own error says what is wrong
+            try:
+                apply_overrides(extra, _scenario_channels(scenario, data.get('sensors',
+                                                                             'realistic')))
+            except ParameterError as exc:
+                raise ParameterError(f'{params_path}: {exc}') from None
+            data = {**data, 'params': _merged(data.get('params') or {}, extra or {})}
     try:
-        return parse_spec(read_yaml(path), source=os.path.abspath(path))
+        return parse_spec(data, source=os.path.abspath(path))
     except ParameterError as exc:
         raise ParameterError(f'{path}: {exc}') from None
+
+
+def _merged(base: dict, extra: dict) -> dict:
+    """``base`` with ``extra`` laid over it, mapping by mapping."""
+    out = dict(base)
+    for key, value in extra.items():
+        both = isinstance(value, dict) and isinstance(out.get(key), dict)
+        out[key] = _merged(out[key], value) if both else value
+    return out
 
 
 def parse_spec(data: Any, source: str = '') -> CampaignSpec:

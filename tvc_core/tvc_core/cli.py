@@ -124,6 +124,9 @@ def verb_campaign(subparsers) -> None:
                    '(tcp://HOST:8786) instead of local processes')
     p.add_argument('--out', metavar='DIR', help='campaign directory (default '
                    'campaign-<spec name>-seed<S>)')
+    p.add_argument('--params', metavar='FILE', help="YAML overrides, as tvc sim's --params "
+                   "(a controller's tuning, say), on top of the spec's own params: one "
+                   'campaign directory per tuning')
     p.add_argument('--engine', choices=('compiled', 'scalar'), default='compiled',
                    help='the compiled loop (default) or the scalar one tvc sim runs: the '
                    'same results, slower')
@@ -134,7 +137,7 @@ def verb_campaign(subparsers) -> None:
 def _run_campaign(args) -> int:
     import dataclasses
     from .campaign import load_spec, print_summary, run_campaign
-    spec = load_spec(args.spec)
+    spec = load_spec(args.spec, args.params or '')
     spec = dataclasses.replace(spec, runs=args.runs or spec.runs,
                                seed=spec.seed if args.seed is None else args.seed)
     if args.scheduler and args.jobs is not None:
