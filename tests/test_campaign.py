@@ -259,6 +259,12 @@ def test_a_params_file_tunes_the_controllers_of_a_spec(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert err.startswith(f'tvc campaign: error: {bad}: common.smc.etta: unknown parameter')
     assert '\n' not in err and not (tmp_path / 'never').exists()
+    # a spec whose own params are not a mapping: its error, not a traceback of the merge
+    spec_file.write_text(yaml.safe_dump({**SMALL, 'params': [1, 2]}))
+    assert main(['campaign', str(spec_file), '--params', str(tuned), '--out',
+                 str(tmp_path / 'never')]) == 2
+    assert capsys.readouterr().err.strip() == (f'tvc campaign: error: {spec_file}: params.'
+                                               'expected a mapping with keys common, pitch, yaw')
 
 
 def test_plant_params_reach_the_run_the_bag_and_the_report(tmp_path, capsys):

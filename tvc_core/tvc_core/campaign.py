@@ -131,20 +131,21 @@ def load_spec(path: str, params_path: str = '') -> CampaignSpec:
     ``params_path`` (if given) on top of its ``params``: a key in both takes the file's value,
     as if it had been written into the spec. ParameterError names the file and the key."""
     data = read_yaml(path)
-    if params_path:
-        extra = read_yaml(params_path)
-        scenario = data.get('scenario') if isinstance(data, dict) else None
-        if scenario in SCENARIOS:        # else the spec's own error says what is wrong
-            try:
-                apply_overrides(extra, _scenario_channels(scenario, data.get('sensors',
-                                                                             'realistic')))
-            except ParameterError as exc:
-                raise ParameterError(f'{params_path}: {exc}') from None
-            data = {**data, 'params': _merged(data.get('params') or {}, extra or {})}
+
+    def parsed(data: Any) -> CampaignSpec:
+        try:
+            return parse_spec(data, source=os.path.abspath(path))
+        except ParameterError as exc:
+            raise ParameterError(f'{path}: {exc}') from None
+    spec = parsed(data)                  # the spec's own errors first
+    if not params_path:
+        return spec
+    extra = read_yaml(params_path)
     try:
-        return parse_spec(data, source=os.path.abspath(path))
+        apply_overrides(extra, _scenario_channels(spec.scenario, spec.sensors))
     except ParameterError as exc:
-        raise ParameterError(f'{path}: {exc}') from None
+        raise ParameterError(f'{params_path}: {exc}') from None
+    return parsed({**data, 'params': _merged(spec.params, extra or {})})
 
 
 def _merged(base: dict, extra: dict) -> dict:
