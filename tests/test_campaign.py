@@ -267,6 +267,27 @@ def test_a_params_file_tunes_the_controllers_of_a_spec(tmp_path, capsys):
                                                'expected a mapping with keys common, pitch, yaw')
 
 
+def test_a_params_file_is_judged_with_the_spec_values_it_joins(tmp_path):
+    """What FILE sets is checked over the spec's own params (a rule spanning two keys sees
+    both), an error it makes names FILE, and an empty section (null) leaves the spec's."""
+    spec_file = tmp_path / 'spec.yaml'
+    own = {'common': {'smc': {'k': 12.0}, 'disturbance': {'start_s': 0.2, 'end_s': 0.4}}}
+    spec_file.write_text(yaml.safe_dump({**SMALL, 'params': own}, sort_keys=False))
+
+    def with_file(text):
+        tuned = tmp_path / 'tuned.yaml'
+        tuned.write_text(text)
+        return load_spec(str(spec_file), str(tuned)).params
+    # start_s 0.3 alone would be past the default end_s (0); with the spec's 0.4 it is fine
+    assert with_file('common:\n  disturbance: {start_s: 0.3}\n') == {
+        'common': {'smc': {'k': 12.0}, 'disturbance': {'start_s': 0.3, 'end_s': 0.4}}}
+    with pytest.raises(ParameterError, match=r'tuned\.yaml: common\.disturbance\.end_s = 0\.4: '
+                       r'must be >= common\.disturbance\.start_s'):
+        with_file('common:\n  disturbance: {start_s: 0.5}\n')
+    for empty in ('common: null\n', 'common:\n  smc: null\n', 'common: {}\n', ''):
+        assert with_file(empty) == own, empty
+
+
 def test_plant_params_reach_the_run_the_bag_and_the_report(tmp_path, capsys):
     """tvc sim --plant-params: the plant differs, the controller does not; the bag records both
     sets and tvc report shows the differences; without the flag nothing changes."""

@@ -6,7 +6,8 @@ from hypothesis import given, settings, strategies as st
 import pytest
 
 from tvc_core.model import ActuatorConstants
-from tvc_core.params import (ActuatorParams, ChannelConfig, ParameterError, describe,
+from tvc_core.params import (ActuatorParams, apply_overrides_file, apply_plant_overrides_file,
+                             ChannelConfig, ParameterError, describe,
                              from_mapping, load_yaml, SmcGains)
 
 
@@ -118,3 +119,39 @@ def test_yaml_exponent_without_a_mantissa_is_a_string_named_by_its_key(tmp_path,
     with pytest.raises(ParameterError) as exc:
         load_yaml(str(path))
     assert 'smc.k' in str(exc.value) and 'not valid YAML' not in str(exc.value), exc.value
+
+
+def test_a_value_built_of_aliases_is_refused_in_one_short_line(tmp_path):
+    """A 1 kB file whose aliases stand for 9^24 leaves (a "billion laughs") is refused at once,
+    in one line: the message shows a bounded part of the value, never all of it."""
+    import re
+    import subprocess
+    import sys
+    layers = ['pitch:', '  a0: &a0 [1.0]']      # (pitch is read after common: never reached)
+    for i in range(1, 25):
+        layers.append(f'  a{i}: &a{i} [' + ', '.join([f'*a{i - 1}'] * 9) + ']')
+    bomb = tmp_path / 'laughs.yaml'
+    bomb.write_text('\n'.join(layers) + '\ncommon:\n  smc:\n    k: *a24\n')
+    proc = subprocess.run([sys.executable, '-m', 'tvc_core.cli', 'sim', '--scenario', 'step',
+                           '--params', str(bomb)], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2, proc.stderr[-500:]
+    err = proc.stderr.strip()
+    assert re.fullmatch(rf'tvc sim: error: {re.escape(str(bomb))}: not a parameter file: its '
+                        r'aliases stand for [0-9.]+e\+23 values \(more than 100,000\)', err), \
+        err[:500]
+    loop = tmp_path / 'loop.yaml'
+    loop.write_text('common:\n  smc:\n    k: &a [*a]\n')
+    with pytest.raises(ParameterError, match=r'loop\.yaml: not a parameter file: a value that '
+                       r'contains itself'):
+        apply_overrides_file(str(loop), {'pitch': ChannelConfig()})
+    fine = tmp_path / 'fine.yaml'          # aliases in moderation are still YAML
+    fine.write_text('common:\n  smc: &g {k: 12.0, eta: 30.0}\npitch:\n  smc: *g\n')
+    assert apply_overrides_file(str(fine), {'pitch': ChannelConfig()})['pitch'].smc.k == 12.0
+
+
+def test_a_parameter_file_that_cannot_be_read_is_named_once(tmp_path):
+    missing = str(tmp_path / 'missing.yaml')
+    for apply in (apply_overrides_file, apply_plant_overrides_file):
+        with pytest.raises(ParameterError) as info:
+            apply(missing, {'pitch': ChannelConfig()})
+        assert str(info.value) == f'{missing}: cannot read: No such file or directory'

@@ -126,7 +126,7 @@ class CampaignSpec:
 
 # ---- the spec ---------------------------------------------------------------------------------
 
-def load_spec(path: str, params_path: str = '') -> CampaignSpec:
+def load_spec(path: str, params_path: str | None = None) -> CampaignSpec:
     """Read and validate a spec file, with the overrides of the ``--params`` file
     ``params_path`` (if given) on top of its ``params``: a key in both takes the file's value,
     as if it had been written into the spec. ParameterError names the file and the key."""
@@ -138,22 +138,28 @@ def load_spec(path: str, params_path: str = '') -> CampaignSpec:
         except ParameterError as exc:
             raise ParameterError(f'{path}: {exc}') from None
     spec = parsed(data)                  # the spec's own errors first
-    if not params_path:
+    if params_path is None:
         return spec
     extra = read_yaml(params_path)
     try:
-        apply_overrides(extra, _scenario_channels(spec.scenario, spec.sensors))
+        # what the file sets, over the values the spec gives: a rule between two keys sees both
+        apply_overrides(extra, apply_overrides(spec.params, _scenario_channels(
+            spec.scenario, spec.sensors)))
+        return parse_spec({**data, 'params': _merged(spec.params, extra or {})},
+                          source=os.path.abspath(path))
     except ParameterError as exc:
         raise ParameterError(f'{params_path}: {exc}') from None
-    return parsed({**data, 'params': _merged(spec.params, extra or {})})
 
 
 def _merged(base: dict, extra: dict) -> dict:
-    """``base`` with ``extra`` laid over it, mapping by mapping."""
+    """``base`` with ``extra`` laid over it, mapping by mapping; an empty section (None) of
+    ``extra`` leaves ``base``'s as it is, as it overrides nothing."""
     out = dict(base)
     for key, value in extra.items():
-        both = isinstance(value, dict) and isinstance(out.get(key), dict)
-        out[key] = _merged(out[key], value) if both else value
+        if isinstance(out.get(key), dict) and (value is None or isinstance(value, dict)):
+            out[key] = _merged(out[key], value or {})
+        else:
+            out[key] = value
     return out
 
 

@@ -137,7 +137,7 @@ def verb_campaign(subparsers) -> None:
 def _run_campaign(args) -> int:
     import dataclasses
     from .campaign import load_spec, print_summary, run_campaign
-    spec = load_spec(args.spec, args.params or '')
+    spec = load_spec(args.spec, args.params)
     spec = dataclasses.replace(spec, runs=args.runs or spec.runs,
                                seed=spec.seed if args.seed is None else args.seed)
     if args.scheduler and args.jobs is not None:

@@ -471,12 +471,44 @@ def _loader() -> type:
     return Loader
 
 
+# More values than any parameter file or campaign spec holds; YAML's aliases let a 1 kB file
+# stand for 9^24 of them (a "billion laughs"), which every walk and message would expand.
+MAX_YAML_VALUES = 100_000
+
+
+def _values_held(root: Any) -> int | None:
+    """The values of a loaded YAML document with every alias expanded (mappings and lists
+    count their entries), counted without expanding; None if it contains itself."""
+    done: dict[int, int] = {}
+    open_ids: set[int] = set()
+    stack = [(root, False)]
+    while stack:
+        node, children_done = stack.pop()
+        if not isinstance(node, (dict, list)):
+            continue
+        key = id(node)
+        items = list(node.keys()) + list(node.values()) if isinstance(node, dict) else node
+        if children_done:
+            open_ids.discard(key)
+            done[key] = len(items) + sum(done.get(id(c), 0) for c in items
+                                         if isinstance(c, (dict, list)))
+            continue
+        if key in done:
+            continue
+        if key in open_ids:
+            return None
+        open_ids.add(key)
+        stack.append((node, True))
+        stack.extend((c, False) for c in items if isinstance(c, (dict, list)))
+    return done.get(id(root), 0)
+
+
 def read_yaml(path: str) -> Any:
     """The content of a YAML file, or ParameterError with a one-line reason."""
     import yaml                   # here, where a file is read: it costs start-up time
     try:
         with open(path, encoding='utf-8') as stream:
-            return yaml.load(stream, Loader=_loader())     # a SafeLoader
+            data = yaml.load(stream, Loader=_loader())     # a SafeLoader
     except OSError as exc:
         raise ParameterError(f'{path}: cannot read: {exc.strerror}') from None
     except UnicodeDecodeError as exc:
@@ -487,6 +519,14 @@ def read_yaml(path: str) -> Any:
         # for a tagged scalar it cannot build; its own messages span lines
         text = ' '.join(str(exc).split()) or type(exc).__name__
         raise ParameterError(f'{path}: not valid YAML: {text}') from None
+    held = _values_held(data)
+    if held is None:
+        raise ParameterError(f'{path}: not a parameter file: a value that contains itself '
+                             '(an alias to its own anchor)')
+    if held > MAX_YAML_VALUES:
+        raise ParameterError(f'{path}: not a parameter file: its aliases stand for {held:.3g} '
+                             f'values (more than {MAX_YAML_VALUES:,})')
+    return data
 
 
 def load_yaml(path: str, cls: type = ChannelConfig, base: Any = None) -> Any:
@@ -513,8 +553,9 @@ def describe(cls: type, prefix: str = '') -> list[tuple[str, dataclasses.Field]]
 def apply_overrides_file(path: str, channels: dict) -> dict:
     """The channel configs with a YAML file ``{common: {...}, pitch: {...}, yaw: {...}}`` of
     overrides applied (``common`` first); ParameterError names the file and the key."""
+    data = read_yaml(path)            # (its errors name the file already)
     try:
-        return apply_overrides(read_yaml(path), channels)
+        return apply_overrides(data, channels)
     except ParameterError as exc:
         raise ParameterError(f'{path}: {exc}') from None
 
@@ -527,8 +568,9 @@ def plant_only_fields() -> tuple[str, ...]:
 def apply_plant_overrides_file(path: str, channels: dict) -> dict:
     """:func:`apply_overrides_file` for ``--plant-params``: only the sections of
     :data:`PLANT_SECTIONS` may be given (the controller keeps its own parameters)."""
+    data = read_yaml(path)
     try:
-        return apply_overrides(read_yaml(path), channels, PLANT_SECTIONS)
+        return apply_overrides(data, channels, PLANT_SECTIONS)
     except ParameterError as exc:
         raise ParameterError(f'{path}: {exc}') from None
 
