@@ -286,6 +286,10 @@ def test_a_params_file_is_judged_with_the_spec_values_it_joins(tmp_path):
         with_file('common:\n  disturbance: {start_s: 0.5}\n')
     for empty in ('common: null\n', 'common:\n  smc: null\n', 'common: {}\n', ''):
         assert with_file(empty) == own, empty
+    # a rule only a set-up checks is found before anything is written
+    with pytest.raises(ParameterError, match=r'tuned\.yaml: run 0 \(smc\): sensors\.rate_hz = '
+                       r'300 Hz: must be an integer multiple or divisor of the loop rate'):
+        with_file('common:\n  sensors: {rate_hz: 300.0}\n')
 
 
 def test_plant_params_reach_the_run_the_bag_and_the_report(tmp_path, capsys):

@@ -205,9 +205,20 @@ def parse_spec(data: Any, source: str = '') -> CampaignSpec:
     # the extremes of each distribution are checked above; the rules spanning several
     # parameters (a dead-zone edge, the transducer range) on the first run's plant
     try:
-        apply_overrides(draw(spec, 0)[0], nominal, PLANT_SECTIONS)
+        plants = apply_overrides(draw(spec, 0)[0], nominal, PLANT_SECTIONS)
     except ParameterError as exc:
         raise ParameterError(f'plant (run 0): {exc}') from None
+    # and what only a set-up checks (a sensor rate that does not divide the loop's): the
+    # first sample of run 0 of each controller, before anything is written
+    from .scenarios import scenario as scenario_of
+    from .sim import simulate
+    for controller in spec.controllers:
+        try:
+            simulate(nominal, plant_configs=plants, controller=controller, duration_s=1e-3,
+                     literal_gains=scenario_of(spec.scenario).literal_gains,
+                     record_adaptive=False)
+        except ParameterError as exc:
+            raise ParameterError(f'run 0 ({controller}): {exc}') from None
     return spec
 
 
