@@ -251,7 +251,8 @@ def test_a_params_file_tunes_the_controllers_of_a_spec(tmp_path, capsys):
     printed = json.loads(capsys.readouterr().out)
     assert printed['channels']['yaw']['max_abs_error_deg'] == row['yaw.max_abs_error_deg']
     assert main(['campaign', str(spec_file), '--out', str(out)]) == 2
-    assert 'holds a campaign of another spec' in capsys.readouterr().err
+    assert 'holds a campaign of another spec (its params differ)' in \
+        capsys.readouterr().err
     bad = tmp_path / 'bad.yaml'
     bad.write_text('common:\n  smc:\n    etta: 1.0\n')
     assert main(['campaign', str(spec_file), '--params', str(bad), '--out',

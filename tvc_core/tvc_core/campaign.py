@@ -538,7 +538,11 @@ class _Store:
             with open(ident, encoding='utf-8') as f:
                 theirs = json.load(f)
             if theirs.get('spec') != mine['spec']:
-                raise UserError(f'{self.out} holds a campaign of another spec; choose another '
+                old = theirs.get('spec') if isinstance(theirs.get('spec'), dict) else {}
+                differ = [{'params_json': 'params', 'dispersions': 'plant'}.get(k, k)
+                          for k in mine['spec'] if old.get(k) != mine['spec'][k]]
+                raise UserError(f'{self.out} holds a campaign of another spec (its '
+                                f'{", ".join(differ) or "identity"} differ); choose another '
                                 '--out (or remove it)')
         else:
             _write_atomic(ident, json.dumps(mine, indent=2))
