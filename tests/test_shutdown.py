@@ -14,9 +14,11 @@ it waits for.
 from __future__ import annotations
 
 import os
+import queue
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 from tvc_ros.node import SHUTDOWN_ACK_TIMEOUT_S
@@ -80,27 +82,37 @@ print(len(received), flush=True)
 '''
 
 
-def _start(code: str, **kwargs) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, '-c', code], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, env=dict(os.environ), **kwargs)
+def _start(code: str) -> subprocess.Popen:
+    """The process, with a thread handing its stdout lines to ``proc.lines`` (a queue), so
+    that waiting for a line has a timeout even when the process prints nothing."""
+    proc = subprocess.Popen([sys.executable, '-c', code], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=dict(os.environ))
+    proc.lines = queue.Queue()
+    threading.Thread(target=lambda: [proc.lines.put(line) for line in proc.stdout],
+                     daemon=True).start()
+    return proc
 
 
 def _wait_line(proc: subprocess.Popen, want: str, timeout_s: float) -> None:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
-        line = proc.stdout.readline()
+        try:
+            line = proc.lines.get(timeout=max(0.0, deadline - time.monotonic()))
+        except queue.Empty:
+            break
         if line.strip() == want:
             return
-        if not line and proc.poll() is not None:
-            break
-    raise AssertionError(f'no {want!r} from the publisher: {proc.stderr.read()[-2000:]}')
+    proc.kill()
+    proc.wait()
+    raise AssertionError(f'no {want!r} from the publisher in {timeout_s:g} s: '
+                         f'{proc.stderr.read()[-2000:]}')
 
 
 def _stopping_publisher_with_frozen_reader(resume: bool):
     """Publish a burst while the reader is frozen, stop the publisher as tvc hil does (SIGINT),
-    let the reader go on (if ``resume``) when the publisher has exited or half its bound has
-    passed, whichever comes first; (samples received, seconds the publisher took to exit, its
-    log)."""
+    let the reader go on (if ``resume``) 0.5 s after the publisher has exited, or when half its
+    bound has passed, whichever comes first; (samples received, seconds the publisher took to
+    exit, its log)."""
     reader = _start(SUBSCRIBER)
     publisher = _start(PUBLISHER)
     try:
@@ -114,16 +126,17 @@ def _stopping_publisher_with_frozen_reader(resume: bool):
         if resume:
             try:
                 publisher.wait(timeout=SHUTDOWN_ACK_TIMEOUT_S / 2)
+                time.sleep(0.5)             # gone: so is its writer's shared memory, by now
             except subprocess.TimeoutExpired:
-                pass
+                pass                        # waiting, as it should
             reader.send_signal(signal.SIGCONT)
         publisher.wait(timeout=30.0)
         took_s = time.monotonic() - t_stop
         reader.send_signal(signal.SIGCONT)
         time.sleep(1.0)                     # whatever is still on its way
         reader.send_signal(signal.SIGINT)
-        out, _ = reader.communicate(timeout=30.0)
-        return int(out.split()[-1]), took_s, publisher.stderr.read()
+        reader.wait(timeout=30.0)
+        return int(reader.lines.get(timeout=10.0)), took_s, publisher.stderr.read()
     finally:
         for proc in (reader, publisher):
             if proc.poll() is None:
