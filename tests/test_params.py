@@ -123,7 +123,8 @@ def test_yaml_exponent_without_a_mantissa_is_a_string_named_by_its_key(tmp_path,
 
 def test_a_value_built_of_aliases_is_refused_in_one_short_line(tmp_path):
     """A 1 kB file whose aliases stand for 9^24 leaves (a "billion laughs") is refused at once,
-    in one line: the message shows a bounded part of the value, never all of it."""
+    in one line, before anything walks or prints the value; so is a value that contains itself;
+    aliases in moderation still work."""
     import re
     import subprocess
     import sys
