@@ -7,7 +7,8 @@ runs, a seed, and distributions in the sections and keys of a ``--plant-params``
     controllers: [smc, pid]
     runs: 1000
     seed: 1
-    params: {}                 # optional: nominal overrides (as --params), for both sides
+    params: {}                 # optional: nominal overrides (as --params), for both sides;
+                               # tvc campaign --params FILE lays FILE's over these
     plant:                     # the true plant; the controllers keep the nominal values
       common:                  # one draw for both channels; pitch: / yaw: draw per channel
         actuator:
