@@ -550,12 +550,13 @@ def describe(cls: type, prefix: str = '') -> list[tuple[str, dataclasses.Field]]
     return out
 
 
-def apply_overrides_file(path: str, channels: dict) -> dict:
+def apply_overrides_file(path: str, channels: dict, sections: tuple | None = None) -> dict:
     """The channel configs with a YAML file ``{common: {...}, pitch: {...}, yaw: {...}}`` of
-    overrides applied (``common`` first); ParameterError names the file and the key."""
+    overrides applied (``common`` first), optionally only of the ChannelConfig ``sections``
+    given; ParameterError names the file and the key."""
     data = read_yaml(path)            # (its errors name the file already)
     try:
-        return apply_overrides(data, channels)
+        return apply_overrides(data, channels, sections)
     except ParameterError as exc:
         raise ParameterError(f'{path}: {exc}') from None
 
@@ -568,11 +569,7 @@ def plant_only_fields() -> tuple[str, ...]:
 def apply_plant_overrides_file(path: str, channels: dict) -> dict:
     """:func:`apply_overrides_file` for ``--plant-params``: only the sections of
     :data:`PLANT_SECTIONS` may be given (the controller keeps its own parameters)."""
-    data = read_yaml(path)
-    try:
-        return apply_overrides(data, channels, PLANT_SECTIONS)
-    except ParameterError as exc:
-        raise ParameterError(f'{path}: {exc}') from None
+    return apply_overrides_file(path, channels, PLANT_SECTIONS)
 
 
 def apply_overrides(data: Any, channels: dict, sections: tuple | None = None) -> dict:
