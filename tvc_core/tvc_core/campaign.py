@@ -144,8 +144,7 @@ def load_spec(path: str, params_path: str | None = None) -> CampaignSpec:
     extra = read_yaml(params_path)
     try:
         # what the file sets, over the values the spec gives: a rule between two keys sees both
-        apply_overrides(extra, apply_overrides(spec.params, _scenario_channels(
-            spec.scenario, spec.sensors)))
+        apply_overrides(extra, _nominal(spec))
         return parse_spec({**data, 'params': _merged(spec.params, extra or {})},
                           source=os.path.abspath(path))
     except ParameterError as exc:
