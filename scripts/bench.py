@@ -425,8 +425,10 @@ def main() -> int:
     ap.add_argument('--scaling-runs', type=int, default=240)
     args = ap.parse_args()
     load = os.getloadavg()
+    # the figures depend on how the interpreter was built (README, Speed): say which one
+    python = f'{os.path.realpath(sys.executable)} {sys.version.split()[0]}'
     if args.campaign:
-        res = {'machine': {'cpus': os.cpu_count(), 'loadavg_1_5_15': load},
+        res = {'machine': {'cpus': os.cpu_count(), 'loadavg_1_5_15': load, 'python': python},
                'campaign': campaign(args.campaign_runs, args.scaling_runs, args.repeats)}
         res['machine']['loadavg_after'] = os.getloadavg()
         if args.json:
@@ -434,7 +436,7 @@ def main() -> int:
         else:
             print_campaign(res)
         return 0
-    res = {'machine': {'cpus': os.cpu_count(), 'loadavg_1_5_15': load},
+    res = {'machine': {'cpus': os.cpu_count(), 'loadavg_1_5_15': load, 'python': python},
            'offline': offline(args.repeats), 'bag': bag_reading(min(args.repeats, 3))}
     if not args.offline:
         res['ros'] = ros(args.duration, args.lockstep_runs)
@@ -445,7 +447,7 @@ def main() -> int:
         return 0
     o = res['offline']
     print(f'machine: {res["machine"]["cpus"]} CPUs, load {load[0]:.2f} {load[1]:.2f} '
-          f'{load[2]:.2f}')
+          f'{load[2]:.2f}; {python}')
     for jobs in (1, 2):
         j = o[f'jobs{jobs}']
         print(f'tvc sim robust, 20 s, 2 channels in {j["processes"]} process(es): '
@@ -482,7 +484,7 @@ def main() -> int:
 def print_campaign(res: dict) -> None:
     c, m = res['campaign'], res['machine']
     print(f'machine: {m["cpus"]} CPUs, load {m["loadavg_1_5_15"][0]:.2f} before, '
-          f'{m["loadavg_after"][0]:.2f} after')
+          f'{m["loadavg_after"][0]:.2f} after; {m["python"]}')
     for kind in ('smc', 'pid'):
         scalar, compiled = c[f'scalar_{kind}_cpu_s_per_run'], c[f'compiled_{kind}_cpu_s_per_run']
         print(f'one 20 s robust run, 2 channels, {kind}: scalar {scalar:.3f} s, compiled '
