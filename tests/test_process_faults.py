@@ -20,7 +20,7 @@ import warnings
 import numpy as np
 
 from tvc_core.bag import BagReader, joint_state_arrays_many
-from tvc_core.cdr import decode_joint_state
+from tvc_core.cdr import decode_clock, decode_joint_state
 from tvc_core.recorded_run import CUSTOM_KEY, read_run
 
 
@@ -215,3 +215,61 @@ def test_a_frozen_controller_and_a_frozen_plant_apply_no_stale_or_future_command
     for ch in ('pitch', 'yaw'):
         r = report['channels'][ch]
         assert r['max_abs_nozzle_deg'] <= 10.0
+
+
+def test_a_stalled_recorder_loses_no_lockstep_step(tmp_path):
+    """Lockstep records every step: SIGSTOP the recorder for 6 s while the plant steps. The
+    1000-deep keep-last history lockstep had lost 2,000-5,000 steps of every topic to a 1.5 s
+    stop (the plant stepped on and overwrote what the recorder had not acknowledged); now the
+    writers keep every sample until it is acknowledged, and once their keep-all history is full
+    (5000 samples: 1.3-5 s of stepping here) the plant waits for the recorder. Every topic of
+    the bag holds every step, and the recorder counted no drop."""
+    out = tmp_path / 'run'
+    proc = subprocess.Popen([sys.executable, '-m', 'tvc_core.cli', 'hil', '--scenario', 'robust',
+                             '--clock', 'lockstep', '--duration', '12', '--out', str(out),
+                             '--json'], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    try:
+        # the recorder, once the plant steps: the bag's first chunks are on disk
+        end = time.monotonic() + 120.0
+        recorder = None
+        while time.monotonic() < end and proc.poll() is None:
+            try:
+                recorder = json.loads((out / 'pids.json').read_text())['tvc_recorder'][0]
+            except (OSError, ValueError, KeyError):
+                pass
+            if recorder and sum(p.stat().st_size for p in out.glob('*.mcap')) > 300_000:
+                break
+            time.sleep(0.02)
+        assert recorder and proc.poll() is None, 'the lockstep run did not start stepping'
+        os.kill(recorder, signal.SIGSTOP)
+        time.sleep(6.0)
+        os.kill(recorder, signal.SIGCONT)
+        stdout, stderr = proc.communicate(timeout=300)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0, stderr[-2000:]
+    report = json.loads(stdout)
+    steps = report['timing']['plant']['steps']
+    assert steps == 12001
+    counts = json.loads((out / 'stats' / 'tvc_recorder.json').read_text())
+    assert sum(counts['drops'].values()) == 0, counts['drops']
+    # every step's stamp on every loop topic (a sample the plant sent again for want of an
+    # answer, and that answer, are in the bag twice: the same stamp)
+    reader = BagReader(str(out))
+    clock = {decode_clock(m.data) for m in reader.messages('/clock')}
+    assert len(clock) == steps
+    for topic in ('/tvc/motor/joint_states', '/tvc/nozzle/joint_states', '/tvc/sim/joint_states',
+                  '/tvc/sim/loads', '/tvc/motor/torque_command', '/tvc/controller/state'):
+        stamps = {decode_joint_state(m.data).stamp_ns for m in reader.messages(topic)}
+        assert stamps == clock, (topic, len(stamps), sorted(clock - stamps)[:5])
+    # the stop fell while the plant stepped, and the plant waited for the recorder: it stood
+    # still for most of the stop, and said why
+    plant = report['timing']['plant']
+    print(f'\nMEASURED lockstep with the recorder stopped 6 s: longest plant period '
+          f'{plant["period_max_us"] * 1e-6:.2f} s, {steps} steps, 0 drops')
+    assert plant['period_max_us'] > 0.5e6, plant
+    log = (out / 'logs' / 'tvc_plant.log').read_text()
+    assert 'waiting for it' in log
