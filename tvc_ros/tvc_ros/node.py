@@ -168,8 +168,9 @@ class WaitingPublisher(Publisher):
     acknowledged refuses the next one after Fast DDS's blocking time (100 ms; rclpy raises
     RCLError). This one offers it again until it is taken, so a slow reader -- the recorder on a
     busy core -- holds the lockstep loop back instead of losing steps, and a dead one holds it
-    until DDS unmatches it at the end of its lease (20 s, fastdds.xml). It gives up (raises)
-    only once its node has finished or its context is shut down.
+    until DDS unmatches it at the end of its lease (20 s, fastdds.xml). It gives up only once
+    its node is finishing (SIGINT: the sample is dropped, and the log says so) or its context
+    is shut down (the error is raised).
     """
 
     owner: TvcNode | None = None
@@ -182,8 +183,12 @@ class WaitingPublisher(Publisher):
                 return
             except _rclpy.RCLError:
                 owner = self.owner
-                if owner is None or owner.finished.done() or not owner.context.ok():
+                if owner is None or not owner.context.ok():
                     raise
+                if owner.finished.done():
+                    owner.get_logger().warning(f'{self.topic_name}: stopping; a sample no '
+                                               'reader acknowledged in time is dropped')
+                    return
                 self.refusals += 1
                 owner.get_logger().warning(
                     f'{self.topic_name}: a reader has not acknowledged the samples the '
