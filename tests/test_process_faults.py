@@ -218,12 +218,11 @@ def test_a_frozen_controller_and_a_frozen_plant_apply_no_stale_or_future_command
 
 
 def test_a_stalled_recorder_loses_no_lockstep_step(tmp_path):
-    """Lockstep records every step: SIGSTOP the recorder for 6 s while the plant steps. The
-    1000-deep keep-last history lockstep had lost 2,000-5,000 steps of every topic to a 1.5 s
-    stop (the plant stepped on and overwrote what the recorder had not acknowledged); now the
-    writers keep every sample until it is acknowledged, and once their keep-all history is full
-    (5000 samples: 1.3-5 s of stepping here) the plant waits for the recorder. Every topic of
-    the bag holds every step, and the recorder counted no drop."""
+    """Lockstep records every step: SIGSTOP the recorder for 2 s while the plant steps. With
+    the 1000-deep history lockstep had, a 1.5 s stop lost 2,000-5,000 steps of every topic: the
+    plant stepped on, and its writers let go of what the recorder had not acknowledged. The
+    history now holds more than such a stall: every topic of the bag holds every step, and the
+    recorder counted no drop."""
     out = tmp_path / 'run'
     proc = subprocess.Popen([sys.executable, '-m', 'tvc_core.cli', 'hil', '--scenario', 'robust',
                              '--clock', 'lockstep', '--duration', '12', '--out', str(out),
@@ -242,9 +241,11 @@ def test_a_stalled_recorder_loses_no_lockstep_step(tmp_path):
                 break
             time.sleep(0.02)
         assert recorder and proc.poll() is None, 'the lockstep run did not start stepping'
+        stopped_ns = time.time_ns()
         os.kill(recorder, signal.SIGSTOP)
-        time.sleep(6.0)
+        time.sleep(2.0)
         os.kill(recorder, signal.SIGCONT)
+        resumed_ns = time.time_ns()
         stdout, stderr = proc.communicate(timeout=300)
     finally:
         if proc.poll() is None:
@@ -256,8 +257,7 @@ def test_a_stalled_recorder_loses_no_lockstep_step(tmp_path):
     assert steps == 12001
     counts = json.loads((out / 'stats' / 'tvc_recorder.json').read_text())
     assert sum(counts['drops'].values()) == 0, counts['drops']
-    # every step's stamp on every loop topic (a sample the plant sent again for want of an
-    # answer, and that answer, are in the bag twice: the same stamp)
+    # every step's stamp on every loop topic
     reader = BagReader(str(out))
     clock = {decode_clock(m.data) for m in reader.messages('/clock')}
     assert len(clock) == steps
@@ -265,11 +265,10 @@ def test_a_stalled_recorder_loses_no_lockstep_step(tmp_path):
                   '/tvc/sim/loads', '/tvc/motor/torque_command', '/tvc/controller/state'):
         stamps = {decode_joint_state(m.data).stamp_ns for m in reader.messages(topic)}
         assert stamps == clock, (topic, len(stamps), sorted(clock - stamps)[:5])
-    # the stop fell while the plant stepped, and the plant waited for the recorder: it stood
-    # still for most of the stop, and said why
-    plant = report['timing']['plant']
-    print(f'\nMEASURED lockstep with the recorder stopped 6 s: longest plant period '
-          f'{plant["period_max_us"] * 1e-6:.2f} s, {steps} steps, 0 drops')
-    assert plant['period_max_us'] > 0.5e6, plant
-    log = (out / 'logs' / 'tvc_plant.log').read_text()
-    assert 'waiting for it' in log
+    # the stop fell while the plant stepped: more steps went out while the recorder stood
+    # still than the old history held, and reached the bag all the same
+    during = sum(stopped_ns <= m.publish_time_ns <= resumed_ns
+                 for m in reader.messages('/tvc/sim/joint_states'))
+    print(f'\nMEASURED lockstep with the recorder stopped 2 s: {during} steps published '
+          f'meanwhile, {steps} steps recorded, 0 drops')
+    assert during > 1500, during

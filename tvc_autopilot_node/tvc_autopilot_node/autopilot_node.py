@@ -57,7 +57,8 @@ class AutopilotNode(TvcNode):
                                              self.token).encode
         self.period_ns = int(round(1e9 / self.rate_hz))
         lockstep = self.clock_mode == 'lockstep'
-        self.pub = self.create_loop_publisher(JointTrajectory, 'tvc/reference', lockstep)
+        self.pub = self.create_publisher(JointTrajectory, 'tvc/reference',
+                                         loop_topic_qos('/tvc/reference', lockstep))
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics',
                                               topic_qos('/diagnostics'))
         self.published = 0

@@ -99,10 +99,12 @@ class ControllerNode(TvcNode):
             expected_autopilot=self.qualified_node_name(autopilot), rho_count=sets * sets)
         install_parameter_hooks(self, self.params, self._apply_parameters)
 
-        self.pub_cmd = self.create_loop_publisher(JointState, 'tvc/motor/torque_command',
-                                                  self.lockstep)
-        self.pub_state = self.create_loop_publisher(JointState, 'tvc/controller/state',
-                                                    self.lockstep)
+        self.pub_cmd = self.create_publisher(JointState, 'tvc/motor/torque_command',
+                                             loop_topic_qos('/tvc/motor/torque_command',
+                                                            self.lockstep))
+        self.pub_state = self.create_publisher(JointState, 'tvc/controller/state',
+                                               loop_topic_qos('/tvc/controller/state',
+                                                              self.lockstep))
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics',
                                               topic_qos('/diagnostics'))
         self.encode_cmd = JointStateEncoder(motors, self.token).encode

@@ -24,13 +24,19 @@ from dataclasses import dataclass, field
 from .controllers import INTERNAL_NAMES
 from .params import CHANNEL_NAMES
 
-__all__ = ['QosSpec', 'TopicSpec', 'TOPICS', 'SENSOR_DATA', 'RELIABLE', 'LOCKSTEP', 'LATCHED',
+__all__ = ['QosSpec', 'TopicSpec', 'TOPICS', 'SENSOR_DATA', 'RELIABLE', 'LATCHED',
            'motor_joint', 'nozzle_joint', 'topic', 'controller_state_names', 'rho_names',
-           'SIM_LOAD_NAMES', 'REFERENCE_NAMES', 'DRIVE_COMMANDER_TOPIC',
+           'SIM_LOAD_NAMES', 'REFERENCE_NAMES', 'LOCKSTEP_DEPTH', 'DRIVE_COMMANDER_TOPIC',
            'qos_dict', 'NAMESPACE', 'DiagnosticRecord', 'DIAGNOSTIC_LEVELS', 'rig_namespace']
 
 NAMESPACE = '/tvc'
 DRIVE_COMMANDER_TOPIC = '/tvc/drive/commander'
+# History of every loop topic in lockstep, where each step is a message that must not be lost:
+# the recorder may lag this many steps behind before a writer lets go of a sample it has not
+# acknowledged (README, "Lockstep speed"). Keep-last, not keep-all: a keep-all writer waits for
+# its slowest reliable reader, and so lets any reader on the machine (a viewer, a suspended
+# `ros2 topic echo`) hold the loop back, or hang it.
+LOCKSTEP_DEPTH = 10000
 
 
 def motor_joint(channel: str) -> str:
@@ -57,12 +63,6 @@ SENSOR_DATA = QosSpec('best_effort', 'volatile', 5)        # rclpy qos_profile_s
 # reliable topics keep 1 s of history at 1 kHz: a sample a stalled receiver missed is still
 # there to be repaired when the next heartbeat (50 ms, fastdds.xml) asks for it
 RELIABLE = QosSpec('reliable', 'volatile', 1000)
-# Every loop topic in lockstep, where each step is a message that must not be lost: reliable
-# and keep-all, so a writer holds each sample until every reliable reader has acknowledged it
-# and, once its history is full, waits for the slowest one (the recorder) instead of
-# overwriting what that reader has not got. The depth is what the bags record; a keep-all
-# history is bounded by the DDS resource limits instead.
-LOCKSTEP = QosSpec('reliable', 'volatile', 1000, 'keep_all')
 LATCHED = QosSpec('reliable', 'transient_local', 1)
 
 

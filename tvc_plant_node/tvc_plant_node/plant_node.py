@@ -111,7 +111,7 @@ class PlantNode(TvcNode):
         truth = [j for ch in CHANNEL_NAMES for j in (motor_joint(ch), nozzle_joint(ch))]
         self.encoders = [JointStateEncoder(names, self.token)
                          for names in (motors, nozzles, truth, SIM_LOAD_NAMES)]
-        self.pubs = [self.create_loop_publisher(JointState, t, self.lockstep)
+        self.pubs = [self.create_publisher(JointState, t, loop_topic_qos('/' + t, self.lockstep))
                      for t in LOOP_TOPICS]
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics',
                                               topic_qos('/diagnostics'))
@@ -125,7 +125,8 @@ class PlantNode(TvcNode):
         if self.lockstep:             # each command releases one step
             self.create_subscription(JointState, 'tvc/motor/torque_command',
                                      self._on_lockstep_command, cmd_qos, raw=True)
-            self.pub_clock = self.create_loop_publisher(ClockMsg, '/clock', True)
+            self.pub_clock = self.create_publisher(ClockMsg, '/clock',
+                                                   loop_topic_qos('/clock', True))
             last = (round(self.duration_s * 1e9) // self.period_ns if self.duration_s
                     else None)
             self.lockstep_schedule = LockstepSchedule(self.period_ns, last)

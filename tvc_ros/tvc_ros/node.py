@@ -15,7 +15,6 @@ from typing import Callable
 
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.publisher import Publisher
 from rclpy.task import Future
@@ -26,9 +25,8 @@ from tvc_core.interface import DiagnosticRecord, DRIVE_COMMANDER_TOPIC
 from tvc_core.timing import next_cycle_ns, sleep_until_ns
 
 from .messages import diagnostic_array
-from .qos import loop_topic_qos
 
-__all__ = ['TvcNode', 'WaitingPublisher', 'SHUTDOWN_ACK_TIMEOUT_S']
+__all__ = ['TvcNode', 'SHUTDOWN_ACK_TIMEOUT_S']
 
 # how long a stopping node waits, in all, for its reliable readers to acknowledge what it sent
 SHUTDOWN_ACK_TIMEOUT_S = 2.0
@@ -77,18 +75,6 @@ class TvcNode(Node):
         period_ns = int(round(period_s * 1e9))
         sleep_until_ns(next_cycle_ns(time.time_ns(), period_ns, phase_ns))
         return self.create_timer(period_s, callback, clock=self.steady)
-
-    def create_loop_publisher(self, msg_type, topic: str, lockstep: bool) -> Publisher:
-        """A publisher of the loop topic ``topic`` (as the node names it: 'tvc/...' or
-        '/clock') with the loop's QoS (:func:`~tvc_ros.qos.loop_topic_qos`); in lockstep a
-        :class:`WaitingPublisher` of this node."""
-        contract_name = topic if topic.startswith('/') else '/' + topic
-        if not lockstep:
-            return self.create_publisher(msg_type, topic, loop_topic_qos(contract_name, False))
-        pub = self.create_publisher(msg_type, topic, loop_topic_qos(contract_name, True),
-                                    publisher_class=WaitingPublisher)
-        pub.owner = self
-        return pub
 
     def log_events(self, events: list[tuple[str, str]]) -> None:
         """Log what the core decided (state changes, refusals), then forget it."""
@@ -159,41 +145,6 @@ class TvcNode(Node):
             if not publisher.wait_for_all_acked(Duration(nanoseconds=int(left_s * 1e9))):
                 waiting.append(publisher.topic_name)
         return waiting
-
-
-class WaitingPublisher(Publisher):
-    """A publisher that waits rather than lose a sample: the lockstep loop's (keep-all).
-
-    A keep-all writer whose history is full of samples some reliable reader has not yet
-    acknowledged refuses the next one after Fast DDS's blocking time (100 ms; rclpy raises
-    RCLError). This one offers it again until it is taken, so a slow reader -- the recorder on a
-    busy core -- holds the lockstep loop back instead of losing steps, and a dead one holds it
-    until DDS unmatches it at the end of its lease (20 s, fastdds.xml). It gives up only once
-    its node is finishing (SIGINT: the sample is dropped, and the log says so) or its context
-    is shut down (the error is raised).
-    """
-
-    owner: TvcNode | None = None
-    refusals = 0                       # samples offered again: each a wait of the blocking time
-
-    def publish(self, msg) -> None:
-        while True:
-            try:
-                super().publish(msg)
-                return
-            except _rclpy.RCLError:
-                owner = self.owner
-                if owner is None or not owner.context.ok():
-                    raise
-                if owner.finished.done():
-                    owner.get_logger().warning(f'{self.topic_name}: stopping; a sample no '
-                                               'reader acknowledged in time is dropped')
-                    return
-                self.refusals += 1
-                owner.get_logger().warning(
-                    f'{self.topic_name}: a reader has not acknowledged the samples the '
-                    'lockstep history holds; waiting for it (a dead reader: until its DDS '
-                    'lease ends)', throttle_duration_sec=1.0)
 
 
 class _GcPauses:

@@ -12,7 +12,7 @@ from typing import Iterable
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from tvc_core.interface import LOCKSTEP, QosSpec, topic
+from tvc_core.interface import LOCKSTEP_DEPTH, QosSpec, RELIABLE, topic
 
 __all__ = ['qos_profile', 'topic_qos', 'loop_topic_qos', 'spec_of', 'accepting_all',
            'serving_all']
@@ -36,10 +36,8 @@ def topic_qos(name: str, depth: int | None = None) -> QoSProfile:
 
 def loop_topic_qos(name: str, lockstep: bool) -> QoSProfile:
     """A loop topic's QoS: the contract's in realtime; in lockstep every step is a message
-    that must not be lost, so every loop topic is reliable and keep-all
-    (:data:`~tvc_core.interface.LOCKSTEP`; its publishers are
-    :class:`~tvc_ros.node.WaitingPublisher`)."""
-    return qos_profile(LOCKSTEP) if lockstep else topic_qos(name)
+    that must not be lost, so every loop topic is reliable with the lockstep history."""
+    return qos_profile(RELIABLE, LOCKSTEP_DEPTH) if lockstep else topic_qos(name)
 
 
 def spec_of(profile: QoSProfile) -> QosSpec:
@@ -55,15 +53,11 @@ def spec_of(profile: QoSProfile) -> QosSpec:
 
 def accepting_all(offered: Iterable[QosSpec], depth: int) -> QoSProfile:
     """A subscription every one of these publishers serves: reliable only if all are,
-    transient-local likewise, with a ``depth``-deep history (a recorder's); keep-all if every
-    publisher is reliable and keep-all (lockstep): a full history then holds the writers back
-    instead of letting go of samples not yet taken."""
+    transient-local likewise, with a ``depth``-deep history (a recorder's)."""
     offered = list(offered)
     reliable = bool(offered) and all(q.reliability == 'reliable' for q in offered)
     latched = bool(offered) and all(q.durability == 'transient_local' for q in offered)
-    keep_all = reliable and all(q.history == 'keep_all' for q in offered)
-    return QoSProfile(depth=depth,
-                      history=HistoryPolicy.KEEP_ALL if keep_all else HistoryPolicy.KEEP_LAST,
+    return QoSProfile(depth=depth, history=HistoryPolicy.KEEP_LAST,
                       reliability=ReliabilityPolicy.RELIABLE if reliable
                       else ReliabilityPolicy.BEST_EFFORT,
                       durability=DurabilityPolicy.TRANSIENT_LOCAL if latched
