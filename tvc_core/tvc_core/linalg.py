@@ -1,7 +1,13 @@
-"""The matrix exponential of the plant's small matrices, with numpy alone.
+"""The matrix exponential of the plant's small matrices, with numpy alone, the same bits on
+every machine.
 
 Written by hand because importing scipy.linalg, whose ``expm`` the plant used, was a large part
 of every ``tvc sim``'s start-up, for a few dozen exponentials of 7 x 7 matrices (README, Speed).
+Its products and its linear solve are written out too (:func:`matmul`, :func:`_solve`): numpy's
+``@`` and ``linalg.solve`` hand them to BLAS and LAPACK, whose kernels, chosen by CPU, sum in
+another order on another machine (docs/testing.md, "Same results on every machine"). Here every
+entry is a sum in a fixed order of elementwise products, each correctly rounded, which any
+machine computes alike.
 
 Scaling and squaring with a Pade approximant (Higham 2005), after balancing: the plant's
 matrices are far from normal (in SI units the stiff shaft couples motor and nozzle angles with
@@ -16,7 +22,7 @@ import math
 
 import numpy as np
 
-__all__ = ['expm']
+__all__ = ['expm', 'matmul']
 
 # Higham (2005), "The scaling and squaring method for the matrix exponential revisited",
 # SIAM J. Matrix Anal. Appl. 26(4), Table 2.3: the largest 1-norm for which the [m/m] Pade
@@ -57,9 +63,22 @@ def expm(a) -> np.ndarray:
     return out.reshape(a.shape)
 
 
+def matmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a @ b of two stacks of matrices (..., n, k) and (..., k, m), each entry summed in the
+    order of k: the same bits on every machine, unlike BLAS."""
+    out = a[..., :, 0:1] * b[..., 0:1, :]
+    for j in range(1, a.shape[-1]):
+        out = out + a[..., :, j:j + 1] * b[..., j:j + 1, :]
+    return out
+
+
 def _norms1(stack: np.ndarray) -> np.ndarray:
-    """The 1-norm of each matrix of a stack."""
-    return np.max(np.sum(np.abs(stack), axis=-2), axis=-1)
+    """The 1-norm of each matrix of a stack (its columns summed row by row, in order)."""
+    b = np.abs(stack)
+    total = b[..., 0, :]
+    for i in range(1, b.shape[-2]):
+        total = total + b[..., i, :]
+    return np.max(total, axis=-1)
 
 
 def _balancing(stack: np.ndarray) -> np.ndarray:
@@ -114,7 +133,7 @@ def _expm(a: np.ndarray) -> np.ndarray:
             continue
         x = _pade13(a[idx] / 2.0 ** squarings, ident)
         for _ in range(squarings):
-            x = x @ x
+            x = matmul(x, x)
         out[idx] = x
     return out
 
@@ -128,29 +147,51 @@ def _plan(norm: float) -> tuple[int, int]:
 
 
 def _solve(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    return np.linalg.solve(v - u, v + u)          # r_m = q_m(A)^-1 p_m(A), eq. (2.2)
+    """r_m = q_m(A)^-1 p_m(A), Higham's eq. (2.2): (v - u) x = v + u for each matrix of the
+    stack, by Gaussian elimination with partial pivoting (as LAPACK's dgesv, in a fixed order
+    of operations: LAPACK's blocked kernels are chosen by CPU)."""
+    a = v - u
+    x = v + u
+    k, n = a.shape[0], a.shape[-1]
+    rows = np.arange(k)
+    for col in range(n):
+        pivot = col + np.argmax(np.abs(a[:, col:, col]), axis=1)     # first of the largest
+        for m in (a, x):                                               # swap rows col, pivot
+            top = m[rows, col].copy()
+            m[rows, col] = m[rows, pivot]
+            m[rows, pivot] = top
+        for r in range(col + 1, n):
+            f = a[:, r, col] / a[:, col, col]
+            a[:, r, col:] = a[:, r, col:] - f[:, None] * a[:, col, col:]
+            x[:, r, :] = x[:, r, :] - f[:, None] * x[:, col, :]
+    for r in range(n - 1, -1, -1):                                     # back substitution
+        acc = x[:, r, :]
+        for c in range(r + 1, n):
+            acc = acc - a[:, r, c, None] * x[:, c, :]
+        x[:, r, :] = acc / a[:, r, r, None]
+    return x
 
 
 def _pade(a: np.ndarray, m: int, ident: np.ndarray) -> np.ndarray:
     b = _B[m]
-    a2 = a @ a
+    a2 = matmul(a, a)
     power = ident
     odd = b[1] * ident
     even = b[0] * ident
     for k in range(1, m // 2 + 1):
-        power = power @ a2
+        power = matmul(power, a2)
         odd = odd + b[2 * k + 1] * power
         even = even + b[2 * k] * power
-    return _solve(a @ odd, even)
+    return _solve(matmul(a, odd), even)
 
 
 def _pade13(a: np.ndarray, ident: np.ndarray) -> np.ndarray:
     b = _B[13]
-    a2 = a @ a
-    a4 = a2 @ a2
-    a6 = a4 @ a2
-    u = a @ (a6 @ (b[13] * a6 + b[11] * a4 + b[9] * a2)
-             + b[7] * a6 + b[5] * a4 + b[3] * a2 + b[1] * ident)
-    v = (a6 @ (b[12] * a6 + b[10] * a4 + b[8] * a2)
+    a2 = matmul(a, a)
+    a4 = matmul(a2, a2)
+    a6 = matmul(a4, a2)
+    u = matmul(a, matmul(a6, b[13] * a6 + b[11] * a4 + b[9] * a2)
+               + b[7] * a6 + b[5] * a4 + b[3] * a2 + b[1] * ident)
+    v = (matmul(a6, b[12] * a6 + b[10] * a4 + b[8] * a2)
          + b[6] * a6 + b[4] * a4 + b[2] * a2 + b[0] * ident)
     return _solve(u, v)
