@@ -63,11 +63,15 @@ def test_ideal_sensors_report_the_truth():
 # ---- fuzzy system -----------------------------------------------------------------------------
 def brute_force(f: FuzzyFriction, th, dth):
     """Eqs. (16) and (18) written out as printed, with the double sums."""
-    def mu(v, axis, j):
-        r = f.ranges[axis]
-        v = min(max(v, -r), r)
-        return math.exp(-f.inv_two_sigma2[axis] * (v - f.centres[axis][j]) ** 2)
     M = f.sets
+
+    def mu(v, axis, j):
+        """Gaussian set j of M evenly spaced over +-r, neighbours crossing at 0.5."""
+        r = f.ranges[axis]
+        spacing = 2.0 * r / (M - 1)
+        sigma = spacing / (2.0 * math.sqrt(2.0 * math.log(2.0)))
+        v = min(max(v, -r), r)
+        return math.exp(-(v - (-r + j * spacing)) ** 2 / (2.0 * sigma * sigma))
     den = sum(mu(th, 0, a) * mu(dth, 1, b) for a in range(M) for b in range(M))
     xi = [mu(th, 0, a) * mu(dth, 1, b) / den for a in range(M) for b in range(M)]
     return xi, sum(r * x for r, x in zip(f.rho, xi))

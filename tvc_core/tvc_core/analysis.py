@@ -21,6 +21,7 @@ import math
 
 import numpy as np
 
+from . import fpmath
 from .params import ActuatorParams
 
 __all__ = ['zero_dynamics_roots', 'divergence_rate']
@@ -45,4 +46,4 @@ def divergence_rate(k_prime: float, p: ActuatorParams | None = None) -> float:
 def doubling_time_s(k_prime: float, p: ActuatorParams | None = None) -> float:
     """Time in which the unstable zero dynamics double the shaft deflection (inf if stable)."""
     rate = divergence_rate(k_prime, p)
-    return math.log(2.0) / rate if rate > 0.0 else math.inf
+    return fpmath.LN2 / rate if rate > 0.0 else math.inf

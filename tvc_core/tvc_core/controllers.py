@@ -22,6 +22,7 @@ import dataclasses
 from dataclasses import dataclass
 from typing import NamedTuple
 
+from . import fpmath
 from .fuzzy import FuzzyFriction
 from .model import ActuatorConstants
 from .params import ActuatorParams, ChannelConfig, PidGains, SmcGains
@@ -94,9 +95,9 @@ class MotorObserver:
         self.reset()
 
     def set_bandwidth(self, bandwidth_rad_s: float) -> None:
-        pole = math.exp(-bandwidth_rad_s * self.period_s)
+        pole = fpmath.exp(-bandwidth_rad_s * self.period_s)
         self.angle_gain = 1.0 - pole * pole
-        self.rate_gain = (1.0 - pole) ** 2 / self.period_s
+        self.rate_gain = (1.0 - pole) * (1.0 - pole) / self.period_s
 
     def reset(self) -> None:
         self.angle = 0.0
@@ -195,7 +196,7 @@ class SlidingModeController:
         (sets and ranges) stays as built."""
         self.gains = gains
         T = self.period_s
-        self.alpha_defl = 1.0 - math.exp(-2.0 * math.pi * gains.deflection_filter_hz * T)
+        self.alpha_defl = 1.0 - fpmath.exp(-2.0 * math.pi * gains.deflection_filter_hz * T)
         self.sign_switching = gains.switching == 'sign'
         self.rho_step = T * gains.lambda1 * self.b     # T lambda1 b: Euler step of (24)
         self.gamma1_step = T * gains.lambda3 * self.b     # T lambda3 b: Euler step of (26)
@@ -415,7 +416,7 @@ class PidController:
         self.torque_limit_nm = actuator.torque_limit_nm
         self.observer = MotorObserver(actuator, period_s, observer_bandwidth_rad_s,
                                       delay_samples)
-        self.alpha_defl = 1.0 - math.exp(-2.0 * math.pi * deflection_filter_hz * period_s)
+        self.alpha_defl = 1.0 - fpmath.exp(-2.0 * math.pi * deflection_filter_hz * period_s)
         self.reset()
 
     def retune(self, gains: PidGains) -> None:

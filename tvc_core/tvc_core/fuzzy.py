@@ -11,18 +11,55 @@ inference and centre-of-gravity defuzzification:
                           {\\sum_{l_1}\\sum_{l_2}\\mu_{A^{l_1}}(\\theta_n)\\,\\mu_{A^{l_2}}(\\dot\\theta_n)}
 
 With product inference the denominator factorises, so xi is the outer product of the two
-normalised membership vectors; this implementation uses that to stay within a few
-microseconds per evaluation. The adaptive law (24) is integrated with forward Euler and
-projected onto the box |rho| <= bound, which bounds the estimate (xi sums to one).
+normalised membership vectors. Neighbouring sets cross at 0.5, so in units of the spacing s
+the membership of set i is 2^(-4 (u - i)^2), u = (theta - c_0) / s, and each is the next one
+times 2^(8 (u - i) - 4): two exponentials per input, at the nearest centre, give all M, the
+rest exact powers of two (:func:`memberships`). The adaptive law (24) is integrated with
+forward Euler and projected onto the box |rho| <= bound, which bounds the estimate (xi sums
+to one).
 """
 
 from __future__ import annotations
 
 import math
-from math import exp
 from operator import mul
 
-__all__ = ['FuzzyFriction']
+from .fpmath import exp, LN2
+
+__all__ = ['FuzzyFriction', 'memberships', 'ratio_steps']
+
+
+def ratio_steps(sets: int) -> tuple[float, ...]:
+    """2^(4 - 8k), k = 0..sets-1: the factor from set j + k - 1 to set j + k (and from
+    j - k + 1 to j - k) besides 2^(+-8 d), as :func:`memberships` takes them (exact)."""
+    return tuple(math.ldexp(1.0, 4 - 8 * k) for k in range(sets))
+
+
+def memberships(u: float, steps: tuple[float, ...]) -> list[float]:
+    """mu_i = 2^(-4 (u - i)^2), i = 0..M-1, of a position ``u`` in [0, M - 1] in units of
+    the spacing (eq. 16 with neighbours crossing at 0.5), ``steps`` = ratio_steps(M): from
+    the nearest centre j, whose membership needs one exponential, by the ratio
+    2^(8 (u - i) - 4) to the next set (one exponential more, and its inverse); NaN for a
+    NaN position."""
+    if u != u:
+        return [u] * len(steps)
+    j = int(u + 0.5)
+    d = u - j                                      # |d| <= 1/2
+    peak = exp(-4.0 * LN2 * d * d)
+    up = exp(8.0 * LN2 * d)
+    down = 1.0 / up
+    m = peak
+    right = [peak]
+    for f in steps[1:len(steps) - j]:
+        m = m * up * f
+        right.append(m)
+    m = peak
+    left = []
+    for f in steps[1:j + 1]:
+        m = m * down * f
+        left.append(m)
+    left.reverse()
+    return left + right
 
 
 class FuzzyFriction:
@@ -45,13 +82,9 @@ class FuzzyFriction:
         self.sets = sets
         self.bound = bound_nm
         self.ranges = (angle_range_rad, rate_range_rad_s)
-        self.centres = []
-        self.inv_two_sigma2 = []
-        for r in self.ranges:
-            spacing = 2.0 * r / (sets - 1)
-            sigma = spacing / (2.0 * math.sqrt(2.0 * math.log(2.0)))  # neighbours cross at 0.5
-            self.centres.append([-r + i * spacing for i in range(sets)])
-            self.inv_two_sigma2.append(1.0 / (2.0 * sigma * sigma))
+        # centres at -r + i s, s = 2 r / (M - 1): u = (v + r) / s
+        self.inv_spacing = tuple((sets - 1) / (2.0 * r) for r in self.ranges)
+        self.steps = ratio_steps(sets)
         self.rho = [0.0] * (sets * sets)      # l1 major: rho[l1 * M + l2]
         self._products = [0.0] * (sets * sets)  # mu_l1 mu_l2 of the last evaluation
         self._inv_total = 0.0                   # 1 / sum of the products
@@ -59,12 +92,12 @@ class FuzzyFriction:
 
     def evaluate(self, nozzle_angle_rad: float, nozzle_rate_rad_s: float) -> float:
         """F_hat = rho^T xi (eq. 17); remembers xi for the next :meth:`adapt`."""
-        (r1, r2), (c1, c2) = self.ranges, self.inv_two_sigma2
+        (r1, r2), (s1, s2), steps = self.ranges, self.inv_spacing, self.steps
         v = r1 if nozzle_angle_rad > r1 else (-r1 if nozzle_angle_rad < -r1 else nozzle_angle_rad)
-        m1 = [exp(-c1 * (v - ci) * (v - ci)) for ci in self.centres[0]]
+        m1 = memberships((v + r1) * s1, steps)
         v = r2 if nozzle_rate_rad_s > r2 else (-r2 if nozzle_rate_rad_s < -r2
                                                else nozzle_rate_rad_s)
-        m2 = [exp(-c2 * (v - ci) * (v - ci)) for ci in self.centres[1]]
+        m2 = memberships((v + r2) * s2, steps)
         # product inference; the denominator of (18) factorises into the two sums
         self._inv_total = inv = 1.0 / (sum(m1) * sum(m2))
         self._products = prod = [a * b for a in m1 for b in m2]

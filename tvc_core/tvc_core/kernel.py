@@ -36,6 +36,7 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
+from . import fpmath
 from .controllers import INTERNAL_NAMES, PidController, SlidingModeController
 from .model import ChannelPlant
 from .params import ChannelConfig
@@ -151,8 +152,8 @@ class _Law(NamedTuple):
     sets: int
     range1: float
     range2: float
-    c1: float
-    c2: float
+    inv_spacing1: float
+    inv_spacing2: float
     friction_bound_nm: float
     # PID
     kp: float
@@ -182,6 +183,16 @@ def unsupported(cfg: ChannelConfig) -> list[str]:
             if f.name not in known and getattr(value, f.name) != getattr(default, f.name):
                 out.append(f'{section}.{f.name}')
     return out
+
+
+def _disturbance_in_range(dist, duration_s: float) -> bool:
+    """Whether the disturbance's phase stays where the kernel's sine (fpmath.sin_medium)
+    reduces it, over a run of ``duration_s``; beyond, the channel runs the scalar loop."""
+    if dist.amplitude_nm == 0.0:
+        return True
+    t_end = min(dist.end_s, duration_s)
+    return abs(2.0 * math.pi * dist.frequency_hz * t_end) + abs(dist.phase_rad) \
+        < 0.5 * fpmath.MEDIUM_RAD
 
 
 def _mirrored(loop, ctrl) -> bool:
@@ -224,7 +235,7 @@ def _pack(loop, ctrl, n: int):
     smc = isinstance(law, SlidingModeController)
     g = law.gains
     fuzzy = law.fuzzy if smc else None
-    centres = np.array(fuzzy.centres if smc else [[0.0], [0.0]], dtype=np.float64)
+    steps = np.array(fuzzy.steps if smc else [1.0], dtype=np.float64)
     c = law.constants
     lw = _Law(kind=_LAW_SMC if smc else _LAW_PID, H=c.H, Hm=c.Hm, N=c.N,
               torque_limit_nm=law.torque_limit_nm, alpha_defl=law.alpha_defl,
@@ -240,8 +251,8 @@ def _pack(loop, ctrl, n: int):
               gamma1_step=law.gamma1_step if smc else 0.0,
               sets=fuzzy.sets if smc else 1,
               range1=fuzzy.ranges[0] if smc else 0.0, range2=fuzzy.ranges[1] if smc else 0.0,
-              c1=fuzzy.inv_two_sigma2[0] if smc else 0.0,
-              c2=fuzzy.inv_two_sigma2[1] if smc else 0.0,
+              inv_spacing1=fuzzy.inv_spacing[0] if smc else 0.0,
+              inv_spacing2=fuzzy.inv_spacing[1] if smc else 0.0,
               friction_bound_nm=fuzzy.bound if smc else 0.0,
               kp=0.0 if smc else g.kp_nm_per_rad, ki=0.0 if smc else g.ki_nm_per_rad_s,
               kd=0.0 if smc else g.kd_nm_s_per_rad,
@@ -253,7 +264,7 @@ def _pack(loop, ctrl, n: int):
               sup_period_s=sup.period_s, max_motor_rate=limits.max_motor_rate_rad_s,
               max_disagreement=limits.max_disagreement_rad,
               frozen_samples=limits.frozen_samples)
-    return phi, gam, p, s, noise, lw, centres
+    return phi, gam, p, s, noise, lw, steps
 
 
 _REFERENCES: dict = {}
@@ -302,19 +313,20 @@ def run_channels_compiled(setups: list, n: int, T: float, ap_every: int,
     results, engines = [], {}
     for name, loop, ctrl, profile in setups:
         engines[name] = 'scalar'
-        if not _mirrored(loop, ctrl) or unsupported(loop.cfg) or unsupported(ctrl.cfg):
+        if not _mirrored(loop, ctrl) or unsupported(loop.cfg) or unsupported(ctrl.cfg) \
+                or not _disturbance_in_range(loop.cfg.disturbance, n * T):
             continue
         refs = _references(ctrl, profile, n, period_ns(T), ap_every, loop.sensor_every,
                            loop.period_ns)
         if refs is None:
             continue
-        phi, gam, p, s, noise, lw, centres = _pack(loop, ctrl, n)
+        phi, gam, p, s, noise, lw, steps = _pack(loop, ctrl, n)
         n_rho = lw.sets * lw.sets if (record_adaptive and lw.kind == _LAW_SMC) else 0
         rows = np.empty((n, len(HISTORY_COLUMNS)))
         internals = np.empty((n, len(INTERNAL_NAMES)))
         adaptive = np.empty((n, n_rho))
         status, stop_hits = _loop(n, period_ns(T), np.array(loop.plant.x, dtype=np.float64),
-                                  phi, gam, p, s, noise, lw, centres, refs, rows, internals,
+                                  phi, gam, p, s, noise, lw, steps, refs, rows, internals,
                                   adaptive)
         if status != _RAN:
             continue
@@ -328,6 +340,9 @@ def run_channels_compiled(setups: list, n: int, T: float, ap_every: int,
 # ---- the kernel: each function mirrors the scalar method named in its docstring ------------
 
 _jit = numba.njit(cache=True, nogil=True)
+# the very functions the scalar loop calls, compiled: the same operations, the same bits
+_exp = _jit(fpmath.exp)
+_sin = _jit(fpmath.sin_medium)
 
 
 @_jit
@@ -451,17 +466,37 @@ def _plant_step(p, phi, gam, x, torque, w, stop_state, new, trial, stack):
 
 
 @_jit
-def _fuzzy_evaluate(lw, centres, rho, m1, m2, prod, angle, rate):
+def _memberships(u, steps, out):
+    """fuzzy.memberships, into ``out``."""
+    M = steps.shape[0]
+    if u != u:
+        out[:] = u
+        return
+    j = int(u + 0.5)
+    d = u - j
+    peak = _exp(-4.0 * fpmath.LN2 * d * d)
+    up = _exp(8.0 * fpmath.LN2 * d)
+    down = 1.0 / up
+    out[j] = peak
+    m = peak
+    for k in range(1, M - j):
+        m = m * up * steps[k]
+        out[j + k] = m
+    m = peak
+    for k in range(1, j + 1):
+        m = m * down * steps[k]
+        out[j - k] = m
+
+
+@_jit
+def _fuzzy_evaluate(lw, steps, rho, m1, m2, prod, angle, rate):
     """FuzzyFriction.evaluate; returns (estimate, 1 / sum of the products)."""
     r1, r2 = lw.range1, lw.range2
-    c1, c2 = lw.c1, lw.c2
     M = lw.sets
     v = r1 if angle > r1 else (-r1 if angle < -r1 else angle)
-    for i in range(M):
-        m1[i] = math.exp(-c1 * (v - centres[0, i]) * (v - centres[0, i]))
+    _memberships((v + r1) * lw.inv_spacing1, steps, m1)
     v = r2 if rate > r2 else (-r2 if rate < -r2 else rate)
-    for i in range(M):
-        m2[i] = math.exp(-c2 * (v - centres[1, i]) * (v - centres[1, i]))
+    _memberships((v + r2) * lw.inv_spacing2, steps, m2)
     s1 = 0.0
     s2 = 0.0
     for i in range(M):
@@ -517,7 +552,7 @@ def _observer_update(lw, obs, pending, head, measured, load):
 
 
 @_jit
-def _loop(n, step_ns, x0, phi, gam, p, s, noise, lw, centres, refs, rows, internals, adaptive):
+def _loop(n, step_ns, x0, phi, gam, p, s, noise, lw, steps, refs, rows, internals, adaptive):
     """sim._run_channels for one channel (SimulatedChannel.measure/advance, the
     SupervisedController with its SensorSupervisor, the law) from the plant state ``x0``; the
     histories in ``rows``, ``internals`` and ``adaptive``. Returns (status, stop hits): _RAN,
@@ -619,7 +654,7 @@ def _loop(n, step_ns, x0, phi, gam, p, s, noise, lw, centres, refs, rows, intern
             e = H * ref_angle - x_m - lw.k_prime * deflection
             e_dot = H * ref_rate - v_m
             sv = e_dot + k_s * e
-            f_hat, inv_total = _fuzzy_evaluate(lw, centres, rho, m1, m2, prod, th_n, w_n)
+            f_hat, inv_total = _fuzzy_evaluate(lw, steps, rho, m1, m2, prod, th_n, w_n)
             friction = f_hat
             u_e = mass * (H * ref_acc + k_s * e_dot) + lw.Vm * w_m + N * f_hat
             if lw.sign_switching:
@@ -669,8 +704,8 @@ def _loop(n, step_ns, x0, phi, gam, p, s, noise, lw, centres, refs, rows, intern
         if p.dist_amplitude == 0.0 or t_mid < p.dist_start or t_mid > p.dist_end:
             w = 0.0
         else:
-            w = p.dist_amplitude * math.sin(2.0 * math.pi * p.dist_frequency * t_mid
-                                            + p.dist_phase)
+            w = p.dist_amplitude * _sin(2.0 * math.pi * p.dist_frequency * t_mid
+                                        + p.dist_phase)
         applied = _plant_step(p, phi, gam, x, applied, w, stop_state, new, trial, stack)
         row = rows[k]
         row[0], row[1], row[2], row[3] = t, ref_angle, ref_rate, ref_acc

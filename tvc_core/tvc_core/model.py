@@ -27,6 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import fpmath
 from .linalg import expm
 from .params import ActuatorParams, DisturbanceParams
 
@@ -67,7 +68,7 @@ def disturbance_torque(t: float, p: DisturbanceParams) -> float:
     """w(t) = A sin(2 pi f t + phase) on [start, end], else 0 (paper Sec. IV: 10 sin t)."""
     if p.amplitude_nm == 0.0 or t < p.start_s or t > p.end_s:
         return 0.0
-    return p.amplitude_nm * math.sin(2.0 * math.pi * p.frequency_hz * t + p.phase_rad)
+    return p.amplitude_nm * fpmath.sin(2.0 * math.pi * p.frequency_hz * t + p.phase_rad)
 
 
 @dataclass

@@ -62,7 +62,8 @@ from operator import mul
 
 import numpy as np
 
-from .linalg import expm
+from . import fpmath
+from .linalg import expm, matmul
 from .model import ChannelPlant, deadzone
 from .params import ActuatorParams, EffectsParams
 
@@ -100,7 +101,7 @@ def transmission_actuator(p: ActuatorParams, e: EffectsParams) -> ActuatorParams
     lead_m_per_rad = p.screw_lead_m / (2.0 * math.pi)      # nut travel per screw radian
     kr = p.shaft_stiffness_n_per_m
     ks = kr if e.gear_stiffness_nm_per_rad == 0.0 else \
-        1.0 / (1.0 / kr + lead_m_per_rad ** 2 / e.gear_stiffness_nm_per_rad)
+        1.0 / (1.0 / kr + lead_m_per_rad * lead_m_per_rad / e.gear_stiffness_nm_per_rad)
     half_play_m = 0.5 * e.backlash_rad * lead_m_per_rad
     arm = p.moment_arm_m
     # edge deflections d+- = U+- / (H Kr) +- half play; as torques of the series shaft H Ks d+-
@@ -116,8 +117,8 @@ def dahl_torque(torque_nm: float, angle_step_rad: float, saturation_nm: float,
     if angle_step_rad == 0.0:
         return torque_nm
     s = saturation_nm if angle_step_rad > 0.0 else -saturation_nm
-    return s + (torque_nm - s) * math.exp(-stiffness_nm_per_rad * abs(angle_step_rad)
-                                          / saturation_nm)
+    return s + (torque_nm - s) * fpmath.exp(-stiffness_nm_per_rad * abs(angle_step_rad)
+                                            / saturation_nm)
 
 
 def make_plant(actuator: ActuatorParams, effects: EffectsParams, dt: float,
@@ -239,7 +240,7 @@ class EffectsPlant(ChannelPlant):
             h = self._piece_s[j]
             levels[j] = (tuple(tuple(float(v) for v in E[r, :10]) for r in range(5)),
                          tuple((float(E[r, 10]) / h, float(E[r, 11]) / h) for r in range(5)))
-            E = E @ E
+            E = matmul(E, E)
         self._cache[key] = levels
         return levels
 
@@ -288,11 +289,11 @@ class EffectsPlant(ChannelPlant):
     def _stribeck(self, rate: float, slip: int) -> float:
         """The Stribeck excess (Fs - Fc) exp(-(rate/ws)^2), signed as the slip (the Gaussian
         Stribeck curve of Armstrong-Helouvry, Dupont and Canudas de Wit 1994)."""
-        if slip == _SLIP_FORWARD:
-            return self._excess * math.exp(-(rate / self._stribeck_rate) ** 2)
-        if slip == _SLIP_BACKWARD:
-            return -self._excess * math.exp(-(rate / self._stribeck_rate) ** 2)
-        return 0.0
+        if slip not in (_SLIP_FORWARD, _SLIP_BACKWARD):
+            return 0.0
+        ratio = rate / self._stribeck_rate
+        excess = self._excess * fpmath.exp(-(ratio * ratio))
+        return excess if slip == _SLIP_FORWARD else -excess
 
     # ---- integration ------------------------------------------------------------------------
     def _piece(self, z: list, hyst: float, key: int, level: int, i_ref: float,

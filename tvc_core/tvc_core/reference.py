@@ -15,6 +15,7 @@ import math
 import warnings
 from dataclasses import dataclass
 
+from . import fpmath
 from .params import ReferenceParams, SupervisorParams
 
 __all__ = ['ReferenceSample', 'Profile', 'ReferenceClampWarning', 'ReferenceGuard',
@@ -108,8 +109,8 @@ class Profile:
         if p.profile == 'sine':
             w = 2.0 * math.pi / p.period_s
             A = p.amplitude_rad
-            return (p.offset_rad + A * math.sin(w * tau), A * w * math.cos(w * tau),
-                    -A * w * w * math.sin(w * tau))
+            s, co = fpmath.sin(w * tau), fpmath.cos(w * tau)
+            return p.offset_rad + A * s, A * w * co, -A * w * w * s
         # linear chirp: phase = 2 pi (f0 tau + (f1 - f0) tau^2 / (2 T)), held at f1 after T
         f0, f1, T = p.chirp_f0_hz, p.chirp_f1_hz, p.chirp_duration_s
         A = p.amplitude_rad
@@ -122,7 +123,7 @@ class Profile:
             phase = 2.0 * math.pi * (f0 * T + 0.5 * (f1 - f0) * T + f1 * (tau - T))
             dphase = 2.0 * math.pi * f1
             ddphase = 0.0
-        s, co = math.sin(phase), math.cos(phase)
+        s, co = fpmath.sin(phase), fpmath.cos(phase)
         return (p.offset_rad + A * s, A * co * dphase,
                 A * (co * ddphase - s * dphase * dphase))
 
