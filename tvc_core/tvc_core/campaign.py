@@ -40,6 +40,7 @@ import hashlib
 import json
 import math
 import os
+import sys
 import time
 import zlib
 from dataclasses import dataclass
@@ -48,6 +49,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from . import fpmath
 from .controllers import CONTROLLER_KINDS
 from .errors import UserError
 from .options import SEED_MAX
@@ -373,10 +375,28 @@ def _stream(seed: int, run: int, key: str) -> np.random.Generator:
         seed, spawn_key=(run, zlib.crc32(key.encode())))))
 
 
+def truncated_normal(rng: np.random.Generator, mean: float, sd: float, lo: float,
+                     hi: float) -> float:
+    """A draw of the normal (mean, sd) conditioned on [lo, hi], an interval holding the mean:
+    by rejection, exact, and the same bits on every machine (an inverse CDF would need
+    scipy.special's ndtr, which calls the C library's functions). From the normal itself when
+    the interval is at least sd wide (it then holds a third of the mass or more), else from a
+    uniform on it, kept with probability exp(-(x - mean)^2 / (2 sd^2)) (at least e^-1/2)."""
+    if hi - lo >= sd:
+        while True:
+            x = float(rng.normal(mean, sd))
+            if lo <= x <= hi:
+                return x
+    while True:
+        x = float(rng.uniform(lo, hi))
+        z = (x - mean) / sd
+        if float(rng.uniform()) < fpmath.exp(-0.5 * z * z):
+            return x
+
+
 def draw(spec: CampaignSpec, run: int) -> tuple[dict, int]:
     """Run ``run``'s plant: the overrides ``{part: {section: {name: value}}}`` (a
     ``--plant-params`` file's content) and the seed of its sensor noise."""
-    from scipy.special import ndtr, ndtri
     base = _nominal(spec)
     overrides: dict = {}
     for d in spec.dispersions:
@@ -396,10 +416,8 @@ def draw(spec: CampaignSpec, run: int) -> tuple[dict, int]:
             value = d.args[int(rng.choice(len(d.args), p=p))]
         elif d.truncate is None or d.args[1] == 0.0:
             value = float(rng.normal(d.args[0], d.args[1]))
-        else:                     # inverse CDF between the truncation points
-            mean, sd = d.args
-            lo, hi = (ndtr((t - mean) / sd) for t in d.truncate)
-            value = float(np.clip(mean + sd * ndtri(rng.uniform(lo, hi)), *d.truncate))
+        else:
+            value = truncated_normal(rng, d.args[0], d.args[1], *d.truncate)
         overrides.setdefault(d.part, {}).setdefault(d.section, {})[d.name] = value
     noise_seed = int(np.random.SeedSequence(spec.seed, spawn_key=(
         run, zlib.crc32(_NOISE_KEY.encode()))).generate_state(1, np.uint32)[0]) >> 1
@@ -502,18 +520,19 @@ def run_batch(spec: CampaignSpec, runs: list[int], engine: str = 'compiled') -> 
 
 
 def code_fingerprint() -> str:
-    """What a run's result depends on besides its inputs: tvc_core's source and the versions
-    of the numerical libraries. Every Dask worker must have the same for the same bits."""
+    """What a run's result depends on besides its inputs: tvc_core's source, the versions of
+    numpy (its random streams) and numba (its code), and Python's (its ``sum`` of floats
+    changed in 3.12). Not the CPU, the BLAS or the C library: the loop uses none of what
+    differs between them (docs/testing.md). Every Dask worker must have the same."""
     import numba
-    import scipy
     h = hashlib.sha256()
     here = os.path.dirname(os.path.abspath(__file__))
     for name in sorted(os.listdir(here)):
         if name.endswith('.py'):
             with open(os.path.join(here, name), 'rb') as f:
                 h.update(name.encode() + b'\0' + f.read())
-    h.update(f'numpy {np.__version__} scipy {scipy.__version__} numba {numba.__version__}'
-             .encode())
+    h.update(f'numpy {np.__version__} numba {numba.__version__} python '
+             f'{sys.implementation.name} {sys.version_info[0]}.{sys.version_info[1]}'.encode())
     return h.hexdigest()[:16]
 
 
@@ -628,7 +647,7 @@ def _dask_client(address: str):
         client.close()
         worker, fp = next(iter(other.items()))
         raise UserError(f'--scheduler {address}: worker {worker} runs other code (fingerprint '
-                        f'{fp}, here {mine}): install the same tvc_core, numpy, scipy and numba '
+                        f'{fp}, here {mine}): install the same tvc_core, numpy, numba and Python '
                         'on every worker')
     return client
 
