@@ -1,6 +1,8 @@
-"""Style: flake8 at ament's 99 columns over every package, the scripts and the tests."""
+"""Style: flake8 at ament's 99 columns over every package, the scripts and the tests; no path of
+a developer's machine anywhere in the tree."""
 
 from pathlib import Path
+import re
 import subprocess
 import sys
 
@@ -15,3 +17,21 @@ def test_flake8_is_clean():
     proc = subprocess.run([sys.executable, '-m', 'flake8', '--max-line-length', '99',
                            *TARGETS], cwd=ROOT, capture_output=True, text=True)
     assert proc.returncode == 0, proc.stdout + proc.stderr
+
+
+# the places a developer's files live; the project names its files by their path in the tree
+MACHINE_PATHS = re.compile(r'(?<![\w.])/(?:work|home|root|Users|farm)/')
+
+
+def test_no_path_of_a_developers_machine():
+    files = subprocess.run(['git', 'ls-files', '-z'], cwd=ROOT, capture_output=True,
+                           check=True).stdout.decode().split('\0')
+    found = []
+    for name in filter(None, files):
+        path = ROOT / name
+        if path.suffix in ('.png', '.mcap', '.whl') or not path.is_file():
+            continue
+        for number, line in enumerate(path.read_text(errors='replace').splitlines(), 1):
+            if MACHINE_PATHS.search(line):
+                found.append(f'{name}:{number}: {line.strip()}')
+    assert not found, '\n'.join(found)

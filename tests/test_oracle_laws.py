@@ -2,7 +2,7 @@
 
 Every expected value is written out here from the README's equations (21)-(26) of the reduced
 law, the observer, the fuzzy system (16)-(18) and the PID, with the Table II constants typed
-in as numbers (docs: /work/shared/MODEL.md): nothing is taken from the objects under test but
+in as numbers (docs/model.md): nothing is taken from the objects under test but
 the torque and the internals they return. The states are chosen so that every term of the law
 moves the torque by far more than the tolerance, so a term that goes missing fails here.
 """

@@ -1,7 +1,7 @@
 """The plant against the model equations written out here (tvc_core.model).
 
-The right-hand side below is eqs. (4) and (8)-(15) as docs (/work/shared/MODEL.md, the README)
-state them, with Table II's values typed in as numbers: it shares no code with
+The right-hand side below is eqs. (4) and (8)-(15) as docs/model.md and the paper state them,
+with Table II's values typed in as numbers: it shares no code with
 ``ChannelPlant`` (not even ``derivatives()``). scipy's DOP853 integrates it; the plant's exact
 matrix-exponential steps must land on the same trajectory.
 """
