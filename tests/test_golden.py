@@ -35,7 +35,9 @@ def recorded(reader):
     return arrays, sorted(refs)
 
 
-def test_golden_log_reproduces_the_recorded_commands():
+def replayed_commands() -> tuple[np.ndarray, np.ndarray]:
+    """The commands of a fresh controller fed the golden log's sensors and references, and
+    the commands the log recorded, (samples, channels) each."""
     reader = BagReader(GOLDEN)
     (motor, nozzle, command), refs = (lambda a, r: ((a['/tvc/motor/joint_states'],
                                                      a['/tvc/nozzle/joint_states'],
@@ -58,7 +60,11 @@ def test_golden_log_reproduces_the_recorded_commands():
         for c, cc in enumerate(ctrls):
             y = SensorSample(ns * 1e-9, motor[2][i, mcols[c]], nozzle[2][i, ncols[c]])
             out[i, c] = cc.step(y).torque_nm
-    expected = command[4][:, ccols]
+    return out, command[4][:, ccols]
+
+
+def test_golden_log_reproduces_the_recorded_commands():
+    out, expected = replayed_commands()
     assert len(out) == 2001
     assert np.max(np.abs(expected)) > 0.05          # the log holds real commands
     assert np.array_equal(out, expected)
