@@ -13,7 +13,6 @@
   <exec_depend>python3-mcap-pip</exec_depend>
   <exec_depend>python3-mcap-ros2-support-pip</exec_depend>
   <!-- tvc campaign: truncated normals, the compiled loop, the result table, Dask, progress -->
-  <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-numba-pip</exec_depend>
   <exec_depend>python3-pyarrow-pip</exec_depend>
   <exec_depend>python3-dask-distributed-pip</exec_depend>

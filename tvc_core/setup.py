@@ -14,7 +14,7 @@ setup(
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/config', glob('config/*.yaml')),
     ],
-    install_requires=['setuptools', 'numpy', 'scipy', 'pyyaml', 'matplotlib', 'mcap',
+    install_requires=['setuptools', 'numpy', 'pyyaml', 'matplotlib', 'mcap',
                       'mcap-ros2-support', 'numba', 'pyarrow', 'dask[distributed]', 'tqdm',
                       'threadpoolctl'],
     zip_safe=True,
