@@ -34,6 +34,8 @@ import sys
 import tempfile
 import time
 
+import measurements
+
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 
 
@@ -423,79 +425,155 @@ def main() -> int:
                     'figures (a few minutes)')
     ap.add_argument('--campaign-runs', type=int, default=1000)
     ap.add_argument('--scaling-runs', type=int, default=240)
+    ap.add_argument('--no-record', action='store_true', help='do not write the dated '
+                    'measurement files docs/measurements/bench[-campaign]-DATE.md and .json')
     args = ap.parse_args()
+    started = measurements.start()
     load = os.getloadavg()
-    # the figures depend on how the interpreter was built (README, Speed): say which one
+    # the figures depend on how the interpreter was built (docs/speed.md): say which one
     python = f'{os.path.realpath(sys.executable)} {sys.version.split()[0]}'
+    res = {'machine': {'cpus': os.cpu_count(), 'loadavg_1_5_15': load, 'python': python}}
     if args.campaign:
-        res = {'machine': {'cpus': os.cpu_count(), 'loadavg_1_5_15': load, 'python': python},
-               'campaign': campaign(args.campaign_runs, args.scaling_runs, args.repeats)}
+        res['campaign'] = campaign(args.campaign_runs, args.scaling_runs, args.repeats)
         res['machine']['loadavg_after'] = os.getloadavg()
-        if args.json:
-            print(json.dumps(res, indent=2))
-        else:
-            print_campaign(res)
-        return 0
-    res = {'machine': {'cpus': os.cpu_count(), 'loadavg_1_5_15': load, 'python': python},
-           'offline': offline(args.repeats), 'bag': bag_reading(min(args.repeats, 3))}
-    if not args.offline:
-        res['ros'] = ros(args.duration, args.lockstep_runs)
-    if args.canopen:
-        res['canopen'] = canopen(args.duration)
-    if args.json:
-        print(json.dumps(res, indent=2))
-        return 0
-    o = res['offline']
-    print(f'machine: {res["machine"]["cpus"]} CPUs, load {load[0]:.2f} {load[1]:.2f} '
-          f'{load[2]:.2f}; {python}')
-    for jobs in (1, 2):
-        j = o[f'jobs{jobs}']
-        print(f'tvc sim robust, 20 s, 2 channels in {j["processes"]} process(es): '
-              f'{j["sim_20s_two_channels_s"]:.3f} s (best of {args.repeats}; '
-              f'{j["real_time_factor"]:.0f}x real time; the loop alone {j["loop_only_s"]:.3f} s)')
-    runs = o['tvc_sim_process_s']
-    print(f'whole `tvc sim --scenario robust --json` process: {runs[0]:.3f} s best, '
-          f'{runs[len(runs) // 2]:.3f} s median, {runs[-1]:.3f} s worst of {len(runs)}')
-    print(f'SMC law: {o["law_us_per_channel_step"]:.2f} us per channel-step; with guard and '
-          f'supervision: {o["node_step_us_per_channel_step"]:.2f} us')
-    print(f'realistic plant (config/plant-realistic.yaml): the same run '
-          f'{o["realistic_sim_20s_two_channels_s"]:.3f} s (best of {min(args.repeats, 3)}, one '
-          f'process per channel); one plant step {o["plant_realistic_us_per_step"]:.1f} us, '
-          f'the paper\'s {o["plant_paper_us_per_step"]:.1f} us')
-    b = res['bag']
-    print(f'20 s tvc sim bag, {b["messages"]} messages ({b["joint_state_messages"]} JointState): '
-          f'read in log-time order {b["read_in_log_time_order_s"]:.2f} s; JointState decode '
-          f'{b["decode_cdr_us_per_message"]:.1f} us (cdr.py) / '
-          f'{b["decode_mcap_ros2_us_per_message"]:.1f} us (mcap_ros2) per message; '
-          f'joint_state_arrays {b["joint_state_arrays_cdr_s"]:.2f} / '
-          f'{b["joint_state_arrays_mcap_ros2_s"]:.2f} s; tvc report\'s input (read_run) '
-          f'{b["report_input_cdr_s"]:.2f} / {b["report_input_mcap_ros2_s"]:.2f} s')
-    for clock, entries in res.get('ros', {}).items():
-        for e in entries:
-            print(f'tvc hil {clock}: ' + ', '.join(
-                f'{k} {v:.4g}' if isinstance(v, float) else f'{k} {v}' for k, v in e.items()))
-    for what, e in res.get('canopen', {}).items():
-        for e in (e if isinstance(e, list) else [e]):
-            print(f'canopen {what}: ' + ', '.join(
-                f'{k} {v:.4g}' if isinstance(v, float) else f'{k} {v}' for k, v in e.items()))
+        name, lines, body = 'bench-campaign', campaign_lines(res), campaign_markdown(res)
+    else:
+        res['offline'] = offline(args.repeats)
+        res['bag'] = bag_reading(min(args.repeats, 3))
+        if not args.offline:
+            res['ros'] = ros(args.duration, args.lockstep_runs)
+        if args.canopen:
+            res['canopen'] = canopen(args.duration)
+        name, lines, body = 'bench', bench_lines(res, args.repeats), bench_markdown(
+            res, args.repeats)
+    print(json.dumps(res, indent=2) if args.json else '\n'.join(lines))
+    if not args.no_record:
+        measurements.record(name, started, res, body)
     return 0
 
 
-def print_campaign(res: dict) -> None:
+def bench_lines(res: dict, repeats: int) -> list[str]:
+    o, load, python = res['offline'], res['machine']['loadavg_1_5_15'], res['machine']['python']
+    lines = [f'machine: {res["machine"]["cpus"]} CPUs, load {load[0]:.2f} {load[1]:.2f} '
+             f'{load[2]:.2f}; {python}']
+    for jobs in (1, 2):
+        j = o[f'jobs{jobs}']
+        lines.append(f'tvc sim robust, 20 s, 2 channels in {j["processes"]} process(es): '
+                     f'{j["sim_20s_two_channels_s"]:.3f} s (best of {repeats}; '
+                     f'{j["real_time_factor"]:.0f}x real time; the loop alone '
+                     f'{j["loop_only_s"]:.3f} s)')
+    runs = o['tvc_sim_process_s']
+    lines.append(f'whole `tvc sim --scenario robust --json` process: {runs[0]:.3f} s best, '
+                 f'{runs[len(runs) // 2]:.3f} s median, {runs[-1]:.3f} s worst of {len(runs)}')
+    lines.append(f'SMC law: {o["law_us_per_channel_step"]:.2f} us per channel-step; with guard '
+                 f'and supervision: {o["node_step_us_per_channel_step"]:.2f} us')
+    lines.append(f'realistic plant (config/plant-realistic.yaml): the same run '
+                 f'{o["realistic_sim_20s_two_channels_s"]:.3f} s (best of {min(repeats, 3)}, '
+                 f'one process per channel); one plant step '
+                 f'{o["plant_realistic_us_per_step"]:.1f} us, the paper\'s '
+                 f'{o["plant_paper_us_per_step"]:.1f} us')
+    b = res['bag']
+    lines.append(f'20 s tvc sim bag, {b["messages"]} messages ({b["joint_state_messages"]} '
+                 f'JointState): read in log-time order {b["read_in_log_time_order_s"]:.2f} s; '
+                 f'JointState decode {b["decode_cdr_us_per_message"]:.1f} us (cdr.py) / '
+                 f'{b["decode_mcap_ros2_us_per_message"]:.1f} us (mcap_ros2) per message; '
+                 f'joint_state_arrays {b["joint_state_arrays_cdr_s"]:.2f} / '
+                 f'{b["joint_state_arrays_mcap_ros2_s"]:.2f} s; tvc report\'s input (read_run) '
+                 f'{b["report_input_cdr_s"]:.2f} / {b["report_input_mcap_ros2_s"]:.2f} s')
+    for clock, entries in res.get('ros', {}).items():
+        for e in entries:
+            lines.append(f'tvc hil {clock}: ' + ', '.join(
+                f'{k} {v:.4g}' if isinstance(v, float) else f'{k} {v}' for k, v in e.items()))
+    for what, e in res.get('canopen', {}).items():
+        for e in (e if isinstance(e, list) else [e]):
+            lines.append(f'canopen {what}: ' + ', '.join(
+                f'{k} {v:.4g}' if isinstance(v, float) else f'{k} {v}' for k, v in e.items()))
+    return lines
+
+
+def bench_markdown(res: dict, repeats: int) -> str:
+    """The figures of a bench run as the tables of its measurement file."""
+    o, b = res['offline'], res['bag']
+    runs = o['tvc_sim_process_s']
+    rows = []
+    for jobs in (2, 1):
+        j = o[f'jobs{jobs}']
+        rows.append((f'20 s two-channel `robust` run, the whole `simulate()` call, '
+                     f'{j["processes"]} process(es), best of {repeats}',
+                     f'{j["sim_20s_two_channels_s"]:.3f} s ({j["real_time_factor"]:.0f}x real '
+                     f'time; the loop alone {j["loop_only_s"]:.3f} s)'))
+    rows += [
+        (f'the whole `tvc sim --scenario robust --json` process, best / median / worst of '
+         f'{len(runs)}', f'{runs[0]:.3f} / {runs[len(runs) // 2]:.3f} / {runs[-1]:.3f} s'),
+        ('SMC law per channel-step (`SlidingModeController.update`)',
+         f'{o["law_us_per_channel_step"]:.2f} us'),
+        ('the same with the reference guard and sensor supervision (`SupervisedController.step`)',
+         f'{o["node_step_us_per_channel_step"]:.2f} us'),
+        ('20 s two-channel `robust` run on `config/plant-realistic.yaml`, one process per '
+         f'channel, best of {min(repeats, 3)}', f'{o["realistic_sim_20s_two_channels_s"]:.3f} s'),
+        ('one plant step: the paper\'s plant / the realistic plant',
+         f'{o["plant_paper_us_per_step"]:.1f} / {o["plant_realistic_us_per_step"]:.1f} us')]
+    out = ['## Offline (`tvc_core`)', '', '| figure | measured |', '|---|---|']
+    out += [f'| {k} | {v} |' for k, v in rows]
+    out += ['', f'## Reading a bag (a 20 s `tvc sim --out` bag: {b["messages"]} messages, '
+            f'{b["joint_state_messages"]} of them JointState)', '',
+            '| figure | `tvc_core.cdr` | mcap_ros2 `DecoderFactory` |', '|---|---|---|',
+            f'| one JointState decoded | {b["decode_cdr_us_per_message"]:.1f} us | '
+            f'{b["decode_mcap_ros2_us_per_message"]:.1f} us |',
+            f'| `joint_state_arrays_many` of the JointState topics | '
+            f'{b["joint_state_arrays_cdr_s"]:.2f} s | '
+            f'{b["joint_state_arrays_mcap_ros2_s"]:.2f} s |',
+            f'| the report\'s input (`read_run`) | {b["report_input_cdr_s"]:.2f} s | '
+            f'{b["report_input_mcap_ros2_s"]:.2f} s |',
+            f'| every message in log-time order (mcap\'s reader) | '
+            f'{b["read_in_log_time_order_s"]:.2f} s | |']
+    for clock, entries in res.get('ros', {}).items():
+        out += ['', f'## `tvc hil --scenario robust --clock {clock}` with the plant node', '',
+                measurements.runs_table(entries)]
+    for what, e in res.get('canopen', {}).items():
+        out += ['', f'## CANopen: {what.replace("_", " ")}', '',
+                measurements.runs_table(e if isinstance(e, list) else [e])]
+    return '\n'.join(out) + '\n'
+
+
+def campaign_lines(res: dict) -> list[str]:
     c, m = res['campaign'], res['machine']
-    print(f'machine: {m["cpus"]} CPUs, load {m["loadavg_1_5_15"][0]:.2f} before, '
-          f'{m["loadavg_after"][0]:.2f} after; {m["python"]}')
+    lines = [f'machine: {m["cpus"]} CPUs, load {m["loadavg_1_5_15"][0]:.2f} before, '
+             f'{m["loadavg_after"][0]:.2f} after; {m["python"]}']
     for kind in ('smc', 'pid'):
         scalar, compiled = c[f'scalar_{kind}_cpu_s_per_run'], c[f'compiled_{kind}_cpu_s_per_run']
-        print(f'one 20 s robust run, 2 channels, {kind}: scalar {scalar:.3f} s, compiled '
-              f'{compiled:.4f} s of CPU ({scalar / compiled:.0f}x)')
+        lines.append(f'one 20 s robust run, 2 channels, {kind}: scalar {scalar:.3f} s, compiled '
+                     f'{compiled:.4f} s of CPU ({scalar / compiled:.0f}x)')
     t = c['target']
-    print(f'target: {t["runs"]} runs (robust, 20 s, 2 channels, smc) with tvc campaign on '
-          f'{t["workers"]} local processes: {t["command_wall_s"]:.1f} s for the whole command, '
-          f'{t["runs_wall_s"]:.1f} s for the runs ({t["runs_per_s"]} runs/s; engines '
-          f'{t["engines"]}; target < 60 s); {t["command_cpu_s"]:.1f} s of CPU in all')
-    print(f'runs per second ({c["scaling_runs"]} runs) by workers: ' + ', '.join(
+    lines.append(f'target: {t["runs"]} runs (robust, 20 s, 2 channels, smc) with tvc campaign on '
+                 f'{t["workers"]} local processes: {t["command_wall_s"]:.1f} s for the whole '
+                 f'command, {t["runs_wall_s"]:.1f} s for the runs ({t["runs_per_s"]} runs/s; '
+                 f'engines {t["engines"]}; target < 60 s); {t["command_cpu_s"]:.1f} s of CPU '
+                 'in all')
+    lines.append(f'runs per second ({c["scaling_runs"]} runs) by workers: ' + ', '.join(
         f'{k.replace("_", " ")} {v}' for k, v in c['runs_per_s_by_workers'].items()))
+    return lines
+
+
+def campaign_markdown(res: dict) -> str:
+    """The campaign figures as the table of their measurement file."""
+    c = res['campaign']
+    t = c['target']
+    rows = []
+    for kind in ('smc', 'pid'):
+        scalar, compiled = c[f'scalar_{kind}_cpu_s_per_run'], c[f'compiled_{kind}_cpu_s_per_run']
+        rows.append((f'one 20 s `robust` run, both channels, {kind.upper()}: CPU time, scalar '
+                     'loop / compiled', f'{scalar:.3f} / {compiled:.4f} s '
+                     f'({scalar / compiled:.0f}x)'))
+    rows += [(f'{t["runs"]} runs of the 20 s `robust` scenario, SMC, `tvc campaign` on '
+              f'{t["workers"]} local processes: the runs',
+              f'{t["runs_wall_s"]:.1f} s wall, {t["runs_per_s"]} runs/s (target < 60 s)'),
+             ('the same, the whole command (start, runs, table, summary, figures)',
+              f'{t["command_wall_s"]:.1f} s wall, {t["command_cpu_s"]:.1f} s of CPU'),
+             (f'runs per second by workers ({c["scaling_runs"]} runs)', ', '.join(
+                 f'{k.replace("_", " ")} {v}' for k, v in c['runs_per_s_by_workers'].items()))]
+    return '\n'.join(['| figure | measured |', '|---|---|']
+                     + [f'| {k} | {v} |' for k, v in rows]) + '\n'
 
 
 if __name__ == '__main__':
