@@ -8,7 +8,8 @@ Prints, per case: the controller's deadline misses (a period over 1.5 ms) and p9
 command rate and longest gap over the scenario window, the CPU time the host took from the VM
 meanwhile (steal), and the maximum error of the true nozzle against the scenario's own reference
 (the specification is 0.1 deg). The attacker is the one of
-tests/test_attacks.py.
+tests/test_attacks.py. Every row also goes to a dated measurement file,
+docs/measurements/attack-bench-DATE.md and .json (``--no-record``: not).
 """
 
 from __future__ import annotations
@@ -20,6 +21,8 @@ from pathlib import Path
 import sys
 import tempfile
 import time
+
+import measurements
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / 'tests'))
@@ -61,15 +64,35 @@ def main() -> int:
     parser.add_argument('--runs', type=int, default=1, help='runs of each case')
     parser.add_argument('--only', nargs='+', choices=list(CASES), help='these cases')
     parser.add_argument('--keep', metavar='DIR', help='keep the runs (bags) in DIR')
+    parser.add_argument('--no-record', action='store_true', help='do not write the dated '
+                        'measurement files docs/measurements/attack-bench-DATE.md and .json')
     args = parser.parse_args()
+    started = measurements.start()
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     os.environ.setdefault('ROS_DOMAIN_ID', '61')
+    rows = []
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(args.keep or tmp)
         for _ in range(args.runs):
             for name in args.only or CASES:
-                print(json.dumps(one_run(name, work)), flush=True)
+                rows.append(one_run(name, work))
+                if not args.keep:
+                    rows[-1].pop('run_dir', None)      # gone with the temporary directory
+                print(json.dumps(rows[-1]), flush=True)
+    if not args.no_record:
+        measurements.record('attack-bench', started, {'rows': rows}, table(rows))
     return 0
+
+
+def table(rows: list[dict]) -> str:
+    """One line per run: the case and its figures."""
+    keys = ['deadline_misses', 'period_p99_us', 'rate_hz', 'longest_gap_ms', 'max_error_deg',
+            'vm_steal_ms', 'refused', 'error']
+    keys = [k for k in keys if any(k in r for r in rows)]
+    lines = ['| case | ' + ' | '.join(keys) + ' |', '|---|' + '---|' * len(keys)]
+    lines += [f'| {r["case"]} | ' + ' | '.join(measurements.fmt(r.get(k)) for k in keys) + ' |'
+              for r in rows]
+    return '\n'.join(lines) + '\n'
 
 
 if __name__ == '__main__':

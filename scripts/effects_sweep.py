@@ -11,7 +11,9 @@ and controller, the first value at which each scenario misses it, with the line 
 figure (``effects_sweep.png``) draws the worst spec ratio of each run -- each line's metric over
 its bound, the largest of the scenario's lines; above 1 the specification is missed -- against
 the effect's value. It also runs SMC and PID on the realistic plant
-(``config/plant-realistic.yaml``) on the three scenarios. ``--json`` writes every run.
+(``config/plant-realistic.yaml``) on the three scenarios. ``--json`` writes every run. The
+tables, the run count and the time go to a dated measurement file,
+docs/measurements/effects-sweep-DATE.md and .json (``--no-record``: not).
 """
 
 from __future__ import annotations
@@ -24,6 +26,8 @@ import multiprocessing
 import os
 import sys
 import time
+
+import measurements
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 REALISTIC = os.path.join(ROOT, 'config', 'plant-realistic.yaml')
@@ -175,7 +179,10 @@ def main() -> int:
                     help='directory of the figure')
     ap.add_argument('--jobs', type=int, default=os.cpu_count() or 1)
     ap.add_argument('--json', metavar='FILE', help='write every run as JSON')
+    ap.add_argument('--no-record', action='store_true', help='do not write the dated '
+                    'measurement files docs/measurements/effects-sweep-DATE.md and .json')
     args = ap.parse_args()
+    started = measurements.start()
     work = tasks()
     t0 = time.perf_counter()
     with multiprocessing.get_context('fork').Pool(args.jobs) as pool:
@@ -192,9 +199,15 @@ def main() -> int:
             json.dump(results, f, indent=1, default=float)
     os.makedirs(args.out, exist_ok=True)
     figure(results, os.path.join(args.out, 'effects_sweep.png'))
-    print(markdown(results))
-    print(f'\n{len(work)} runs in {time.perf_counter() - t0:.0f} s with {args.jobs} processes',
-          file=sys.stderr)
+    tables = markdown(results)
+    print(tables)
+    took = f'{len(work)} runs in {time.perf_counter() - t0:.0f} s with {args.jobs} processes'
+    print(f'\n{took}', file=sys.stderr)
+    if not args.no_record:
+        measurements.record('effects-sweep', started, {
+            'runs': len(work), 'jobs': args.jobs, 'first_failures': first_failures(results),
+            'results': results}, f'{took}; the figure: `{os.path.relpath(args.out, ROOT)}/'
+            f'effects_sweep.png`.\n\n{tables}\n')
     return 0
 
 
