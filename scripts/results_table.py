@@ -1,10 +1,11 @@
 #!/usr/bin/env python3
-"""The README's results table, regenerated: each row a ``tvc sim`` run (1 kHz, seed 0, pitch).
+"""The results table of docs/results.md, regenerated: each row a ``tvc sim`` run (1 kHz, seed 0,
+pitch).
 
     .venv/bin/python scripts/results_table.py           # print the table
-    .venv/bin/python scripts/results_table.py --write   # and update README.md and the pins
+    .venv/bin/python scripts/results_table.py --write   # and update docs/results.md and the pins
 
-``--write`` replaces the table under "### Results" in README.md and writes every metric of
+``--write`` replaces the table under "## The table" in docs/results.md and writes every metric of
 every row, unrounded, to tests/data/pinned_results.json, which tests/test_pinned_results.py
 holds the runs to (within a few per cent: the runs are deterministic, so any change is a change
 of the code). Regenerate only when a change is meant to move the results, and say so in the
@@ -21,7 +22,7 @@ import warnings
 
 ROOT = Path(__file__).resolve().parents[1]
 PINS = ROOT / 'tests' / 'data' / 'pinned_results.json'
-README = ROOT / 'README.md'
+RESULTS = ROOT / 'docs' / 'results.md'
 
 ROWS = [('step', 'smc', 'realistic'), ('step', 'smc', 'ideal'), ('step', 'pid', 'realistic'),
         ('step', 'pid', 'ideal'), ('step', 'smc-sign', 'realistic'),
@@ -78,8 +79,8 @@ def table(results: dict) -> str:
     return '\n'.join(lines)
 
 
-def readme_table(text: str) -> tuple[int, int]:
-    """(start, end) of the results table in the README text."""
+def table_span(text: str) -> tuple[int, int]:
+    """(start, end) of the results table in the text of docs/results.md."""
     start = text.index(HEADER)
     end = text.index('\n\n', start)
     return start, end
@@ -88,17 +89,17 @@ def readme_table(text: str) -> tuple[int, int]:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     ap.add_argument('--write', action='store_true',
-                    help='update README.md and tests/data/pinned_results.json')
+                    help='update docs/results.md and tests/data/pinned_results.json')
     args = ap.parse_args()
     results = {'/'.join(row): measure(*row) for row in ROWS}
     text = table(results)
     print(text)
     if args.write:
-        readme = README.read_text()
-        start, end = readme_table(readme)
-        README.write_text(readme[:start] + text + readme[end:])
+        doc = RESULTS.read_text()
+        start, end = table_span(doc)
+        RESULTS.write_text(doc[:start] + text + doc[end:])
         PINS.write_text(json.dumps({'channel': CHANNEL, 'rows': results}, indent=1) + '\n')
-        print(f'wrote {README.relative_to(ROOT)} and {PINS.relative_to(ROOT)}', file=sys.stderr)
+        print(f'wrote {RESULTS.relative_to(ROOT)} and {PINS.relative_to(ROOT)}', file=sys.stderr)
     return 0
 
 

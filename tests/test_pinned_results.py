@@ -1,12 +1,12 @@
-"""The README's results, pinned: every row of its table within a few per cent of the numbers
-``scripts/results_table.py --write`` recorded in tests/data/pinned_results.json.
+"""The results of docs/results.md, pinned: every row of its table within a few per cent of the
+numbers ``scripts/results_table.py --write`` recorded in tests/data/pinned_results.json.
 
 The specification tests (test_closed_loop.py) hold the runs to the paper's bounds, which are
 1.4 to 90 times looser than what the controller achieves; these hold them to what it achieved,
 so a regression by a factor of ten fails here whatever the bounds allow. The runs are
 deterministic (seeded sensors, exact plant), so the pins move only when the code does: then
-regenerate them on purpose and say so in the commit. The table in the README is the one the pins
-give, to the digit.
+regenerate them on purpose and say so in the commit. The table in docs/results.md is the one the
+pins give, to the digit.
 """
 
 import importlib.util
@@ -49,10 +49,10 @@ def test_each_result_is_the_pinned_one(row, scenario_runs):
     assert not off, f'{row}: (now, pinned) {off}'
 
 
-def test_the_readme_table_is_the_pinned_one():
-    readme = (ROOT / 'README.md').read_text()
-    assert results_table.table(PINS['rows']) in readme, \
-        'README.md results table differs from the pins: scripts/results_table.py --write'
+def test_the_results_table_is_the_pinned_one():
+    doc = (ROOT / 'docs' / 'results.md').read_text()
+    assert results_table.table(PINS['rows']) in doc, \
+        'docs/results.md results table differs from the pins: scripts/results_table.py --write'
     assert list(PINS['rows']) == ['/'.join(r) for r in results_table.ROWS]
 
 
