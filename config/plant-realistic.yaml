@@ -5,8 +5,8 @@
 #   tvc sim --scenario robust --plant-params config/plant-realistic.yaml
 #
 # Where each value comes from ("assumed" = a value typical of the class of part, not a datasheet
-# of a particular one; the README's sweep shows how far each can move before a controller
-# fails). Every parameter, its unit and range: `tvc params plant` or tvc_core/params.py.
+# of a particular one; the sweep of docs/realistic-ema.md shows how far each can move before a
+# controller fails). Every parameter, its unit and range: `tvc params plant` or tvc_core/params.py.
 common:
   effects:
     # Kt falls with magnet temperature: NdFeB loses about 0.12 %/K of remanence (the reversible

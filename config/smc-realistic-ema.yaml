@@ -12,7 +12,7 @@
 # about 0.11 N m at the motor, 7 % of the drive's 1.5 N m. On the paper's plant the sine and
 # robust runs are the same to the bit with this file as without (neither bound is reached); in
 # the step the estimate touches 30 N m, and the nozzle settles in 0.138 s instead of 0.140 s.
-# The README ("The real EMA's effects") gives the campaigns with and without it.
+# docs/realistic-ema.md ("The SMC tuned for a real EMA") gives the campaigns with and without it.
 common:
   smc:
     friction_bound_nm: 100.0

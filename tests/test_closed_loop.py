@@ -1,4 +1,4 @@
-"""The specification (README), asserted on the defaults of ``tvc sim`` (seed 0)."""
+"""The specification (docs/results.md), asserted on the defaults of ``tvc sim`` (seed 0)."""
 
 import dataclasses
 import math

@@ -239,7 +239,7 @@ def armed(ctx, request):
 
 
 def measured(fault, **values):
-    """Print a measurement for the README's fault table (visible with pytest -s)."""
+    """Print a measurement for the fault table of docs/safety.md (visible with pytest -s)."""
     print(f'\nMEASURED {fault}: ' + ', '.join(f'{k} {v}' for k, v in values.items()))
 
 

@@ -1,8 +1,8 @@
 """The control laws against their equations, on states computed by hand (tvc_core.controllers).
 
-Every expected value is written out here from the README's equations (21)-(26) of the reduced
-law, the observer, the fuzzy system (16)-(18) and the PID, with the Table II constants typed
-in as numbers (docs: /work/shared/MODEL.md): nothing is taken from the objects under test but
+Every expected value is written out here from docs/controller.md's equations (21)-(26) of the
+reduced law, the observer, the fuzzy system (16)-(18) and the PID, with the Table II constants
+typed in as numbers (docs/model.md): nothing is taken from the objects under test but
 the torque and the internals they return. The states are chosen so that every term of the law
 moves the torque by far more than the tolerance, so a term that goes missing fails here.
 """
@@ -24,7 +24,7 @@ HM = LB / (2 * math.pi * NG)                       # (13)
 J_EQ = JM + N * JN * HM / H                        # rigid actuator seen by the motor
 LIMIT_NM = 20.0 * 0.075                            # 20 A x 0.075 N m/A
 T = 1e-3
-# the SMC's gains (README, "What runs instead", item 6) and its estimator settings
+# the SMC's gains (docs/controller.md, the departures, item 6) and its estimator settings
 K, K_PRIME, ETA, LAMBDA1, LAMBDA3 = 30.0, 1.0, 80.0, 3.0e7, 5.0e5
 BAND_M_S, GAMMA1_BOUND, RHO_BOUND, OBSERVER_BW, DEFL_HZ = 5.0e-3, 50.0, 30.0, 600.0, 0.5
 FUZZY_SETS, FUZZY_ANGLE, FUZZY_RATE = 5, math.radians(6.0), math.radians(6.0)
@@ -32,7 +32,7 @@ B = N * HM / J_EQ                                  # (24), (26)
 
 
 def test_constants_are_table_ii():
-    """The derived constants the README quotes, from the typed-in Table II."""
+    """The derived constants docs/controller.md quotes, from the typed-in Table II."""
     assert N == pytest.approx(1.0864e-3, rel=1e-4)
     assert HM == pytest.approx(3.1831e-4, rel=1e-4)
     assert J_EQ == pytest.approx(2.70e-5, rel=5e-3)

@@ -1,6 +1,6 @@
 """The plant against the model equations written out here (tvc_core.model).
 
-The right-hand side below is eqs. (4) and (8)-(15) as docs (/work/shared/MODEL.md, the README)
+The right-hand side below is eqs. (4) and (8)-(15) as docs (docs/model.md, docs/controller.md)
 state them, with Table II's values typed in as numbers: it shares no code with
 ``ChannelPlant`` (not even ``derivatives()``). scipy's DOP853 integrates it; the plant's exact
 matrix-exponential steps must land on the same trajectory.
@@ -171,7 +171,7 @@ def test_a_disturbance_holds_the_nozzle_on_the_stop_only_while_it_presses():
 
 
 def test_shaft_mode_of_the_equations_is_315_hz_with_damping_0006():
-    """Linearise the typed-in equations (Bn = 5): the structural pair of the README."""
+    """Linearise the typed-in equations (Bn = 5): the structural pair of docs/model.md."""
     eps = 1e-9
     A = np.zeros((4, 4))
     for j in range(4):

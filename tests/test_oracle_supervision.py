@@ -1,9 +1,9 @@
 """Sensor supervision and arming, sample by sample, with the limits typed in as numbers.
 
-The defaults under test (README, "Fail-safe"): an encoder step implying more than 5000 rad/s, a
-transducer reading repeated 50 times, transducer and encoder disagreeing by more than 0.0035 rad
-of nozzle angle from their offset at the first sample; a fault clears to DISARMED after 100
-consistent samples, a dropout resumes by itself.
+The defaults under test (docs/safety.md, "Fail-safe"): an encoder step implying more than
+5000 rad/s, a transducer reading repeated 50 times, transducer and encoder disagreeing by more
+than 0.0035 rad of nozzle angle from their offset at the first sample; a fault clears to
+DISARMED after 100 consistent samples, a dropout resumes by itself.
 """
 
 import dataclasses

@@ -313,7 +313,8 @@ def test_voltage_limit_without_a_current_loop_is_refused():
 
 
 if __name__ == '__main__':
-    # the README's figures: each effect alone and all together against DOP853, 80 samples
+    # docs/realistic-ema.md's figures: each effect alone and all together against DOP853,
+    # 80 samples
     torques, ws = open_loop_inputs()
     cases = {'Kt scale 0.9': dict(torque_constant_scale=0.9),
              'current loop 800 Hz': dict(current_loop_bandwidth_hz=800.0),

@@ -219,7 +219,7 @@ def test_a_frozen_controller_and_a_frozen_plant_apply_no_stale_or_future_command
 
 # Long enough for the plant to step past the 1000-deep history lockstep had; short of what
 # Fast DDS's shared memory survives: with the recorder stopped 2 s, the controller's writer once
-# never delivered to it again (README, "Lockstep speed"), whatever the history.
+# never delivered to it again (CHANGELOG.md, 2026-12-15), whatever the history.
 STALL_S = 0.8
 
 
