@@ -16,7 +16,7 @@
   modified (0.3.0: ``CyclicSendTask.modify_data`` calls ``super(self)``, which killed the
   simulated drive's receive thread at its first NMT command) and run on in the server after
   their client was killed -- a dead drive would go on sending its heartbeat, and the
-  driver's heartbeat consumer could not see it die. Round trips measured are in the README.
+  driver's heartbeat consumer could not see it die. Round trips: tvc_canopen_driver/README.md.
 * :class:`PdoCodec`: one PDO's mapping as a ``struct`` format, so a PDO is packed and unpacked
   in one call at the cycle rate (the mapping itself is configured by SDO through canopen).
 

@@ -13,7 +13,7 @@ Why a token in the message and not the middleware's identity: rclpy 7.1 (Jazzy) 
 subscriber no publisher GID in the message info (only timestamps and sequence numbers), a
 service no client identity in the request header, and a publisher no GID of its own, so there
 is no per-message identity to bind to. A token cannot stop a forger who copies it from the
-topic (nothing without DDS Security can; README, "Security posture"), but it stops every
+topic (nothing without DDS Security can; docs/safety.md, "Security posture"), but it stops every
 accident a shared bench has: a second controller someone forgot to stop, a script publishing on
 the wrong topic, a replayed bag.
 """

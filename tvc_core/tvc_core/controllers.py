@@ -3,7 +3,7 @@
 * :class:`SlidingModeController` -- Theorem 1 of the paper in the reduced (rigid-shaft) form
   this project uses: sliding surface (19), control law (20)-(23) with the continuous robust
   term of Remark 3, fuzzy friction estimate (16)-(18) with the adaptive laws (24), (26) and
-  projection. The README explains every departure from the printed law and why.
+  projection. docs/controller.md explains every departure from the printed law and why.
 * :class:`PaperLiteralController` -- eqs. (19)-(27) exactly as printed, on the full model
   terms f(th_m), f(th_m'), f(th_n). With the paper's k' > 1 it is unstable: it is here so a
   user can see it fail.
@@ -32,7 +32,7 @@ __all__ = ['ControlOutput', 'MotorObserver', 'SlidingModeController', 'PaperGain
            'HIL_CONTROLLER_KINDS', 'make_controller', 'gains_of']
 
 # What --controller / the node's ``controller`` parameter may name. The literal law diverges
-# (README): it runs offline to be watched failing, never against an actuator.
+# (docs/controller.md): it runs offline to be watched failing, never against an actuator.
 CONTROLLER_KINDS = ('smc', 'smc-sign', 'pid', 'smc-literal')
 HIL_CONTROLLER_KINDS = ('smc', 'smc-sign', 'pid')
 

@@ -1,13 +1,13 @@
 """The matrix exponential of the plant's small matrices, with numpy alone.
 
 Written by hand because importing scipy.linalg, whose ``expm`` the plant used, was a large part
-of every ``tvc sim``'s start-up, for a few dozen exponentials of 7 x 7 matrices (README, Speed).
+of every ``tvc sim``'s start-up, for a few dozen exponentials of 7 x 7 matrices (docs/speed.md).
 
 Scaling and squaring with a Pade approximant (Higham 2005), after balancing: the plant's
 matrices are far from normal (in SI units the stiff shaft couples motor and nozzle angles with
 entries a million times the spectral radius), and balancing by exact powers of two brings the
 norm, and with it the number of squarings and their rounding errors, down to the spectral scale
-(README, The model: more accurate than scipy's ``expm`` on these matrices).
+(docs/model.md, The plant: more accurate than scipy's ``expm`` on these matrices).
 """
 
 from __future__ import annotations

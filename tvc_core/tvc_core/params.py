@@ -198,7 +198,7 @@ class SensorParams:
 
 @dataclass(frozen=True)
 class SmcGains:
-    """Sliding-mode controller of Theorem 1, in the reduced (rigid-shaft) form (README)."""
+    """Sliding-mode controller of Theorem 1, reduced (rigid-shaft) form (docs/controller.md)."""
 
     k: float = parameter(30.0, '1/s', 'k, slope of the sliding surface s = de/dt + k e (eq. 19)',
                          0.0, 1e4, low_open=True)
@@ -274,7 +274,7 @@ class ReferenceParams:
 
 @dataclass(frozen=True)
 class SupervisorParams:
-    """Fault detection of the controller: when to stop trusting its inputs (README, Fail-safe)."""
+    """Fault detection of the controller: when to stop trusting its inputs (docs/safety.md)."""
 
     sensor_timeout_periods: int = parameter(50, 'periods', 'controller periods without a fresh '
                                             'sensor sample before the safe state', 1, 10000)
@@ -298,7 +298,7 @@ class SupervisorParams:
 
 @dataclass(frozen=True)
 class InputParams:
-    """How a loop node takes messages from outside: the trust boundary (README)."""
+    """How a loop node takes messages from outside: the trust boundary (docs/safety.md)."""
 
     max_message_bytes: int = parameter(4096, 'B', 'a message larger than this is refused before '
                                        'it is decoded', 256, 1 << 24)
@@ -315,7 +315,7 @@ class InputParams:
 
 @dataclass(frozen=True)
 class DriveParams:
-    """When a drive refuses to apply a torque (README, Fail-safe)."""
+    """When a drive refuses to apply a torque (docs/safety.md, Fail-safe)."""
 
     command_timeout_s: float = parameter(0.05, 's', 'watchdog: with no torque command for this '
                                          'long the torque is disabled', 0.001, 10.0)

@@ -9,8 +9,8 @@ a channel), off by default, and each is a published model:
   winding L di/dt = v - R i - Ke th_m'. While the voltage it needs, v = L wc (i* - i) + R i +
   Ke th_m', exceeds the drive's limit V, the voltage saturates, L di/dt = +-V - R i - Ke th_m',
   and the current lags further (the integrator is kept at R i: no wind-up). The PWM is averaged
-  out (state-space averaging, R. D. Middlebrook and S. Cuk, IEEE PESC 1976); the README gives
-  the size of the ripple this leaves out.
+  out (state-space averaging, R. D. Middlebrook and S. Cuk, IEEE PESC 1976);
+  docs/realistic-ema.md gives the size of the ripple this leaves out.
 * **Torque constant** -- the true Kt (and, in SI units, the back-EMF constant Ke) is the nominal
   one times a scale (magnet temperature drift). The drive computes its current set-point
   i* = u / Kt_nominal and limits it to the current limit.
@@ -50,8 +50,8 @@ if both agree within them (step doubling). A piece is halved, down to dt / ``sub
 its region changes (at its middle or end), where the nozzle reverses with the hysteresis on, or
 where the step-doubling test fails; at the finest level the region at the start of a piece holds,
 and a motor rate that crossed zero is tested for sticking. The error of the scheme against an
-independent DOP853 solution is measured in ``tests/test_plant_effects.py`` (figures in the
-README).
+independent DOP853 solution is measured in ``tests/test_plant_effects.py`` (figures in
+docs/realistic-ema.md).
 """
 
 from __future__ import annotations

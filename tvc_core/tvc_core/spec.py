@@ -1,4 +1,4 @@
-"""The specification each scenario must meet (paper Sec. IV, README), checked on metrics."""
+"""The specification each scenario must meet (paper Sec. IV, docs/results.md), on metrics."""
 
 from __future__ import annotations
 

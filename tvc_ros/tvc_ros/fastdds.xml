@@ -13,8 +13,8 @@
   * a reliable writer ignores NACKs for a sample during 50 ms after sending it (instead of 0):
     with 0, every sample sent to a reliable reader armed a timer that woke the event thread at
     once, several context switches per publish contending with the publishing thread for the
-    writer's lock (README, "Speed"). A sample really lost is repaired at the next heartbeat, as
-    before.
+    writer's lock (docs/ros2.md, "Fast DDS"). A sample really lost is repaired at the next
+    heartbeat, as before.
 -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>

@@ -9,7 +9,7 @@ As ``demos/demo_nodes_py`` does: ``rclpy.init()``, spin, catch ``KeyboardInterru
   (a :class:`~tvc_core.errors.UserError`), end the process with one FATAL line naming the
   parameter (or the device) and exit status 2 -- no traceback.
 * The executor is rclpy's EventsExecutor (a fraction of the SingleThreadedExecutor's CPU for a
-  1 kHz loop; the README has the figures). Its ``spin()`` in rclpy 7.1.6
+  1 kHz loop; docs/ros2.md, Time). Its ``spin()`` in rclpy 7.1.6
   neither returns on SIGINT/SIGTERM nor on an exception in a callback, so it is spun in
   0.1 s slices with ``spin_until_future_complete``, which does both, and the signals are
   handled here rather than by rclpy. ``TVC_EXECUTOR=single`` selects the
