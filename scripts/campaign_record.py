@@ -9,7 +9,8 @@ measurement file, optionally copying its figures to docs/figures.
 
 The measurement file, docs/measurements/campaign-<spec>[-<params>]-DATE.md and .json, holds
 per controller the pass rate, the pass rate of every line of the specification, the
-percentiles of the headline metrics, the worst runs with the command that reproduces each,
+percentiles of the headline metrics, the worst runs with the command that reproduces each (DIR
+standing for the campaign's directory: ``tvc campaign SPEC --out DIR`` writes the same plants),
 the dispersed parameters, and the wall and CPU time of the command. ``--figures-prefix P``
 copies every figure the campaign drew (``figures/NAME.png``) to ``docs/figures/PNAME.png``.
 The results of a campaign depend on the code alone (the draws on the seed and the run index);
@@ -105,6 +106,9 @@ def main() -> int:
         summary = json.loads(proc.stdout)
         summary['campaign'].pop('out', None)            # a temporary directory
         summary.pop('files', None)
+        for ctrl in summary['controllers'].values():    # the commands name the run's own files
+            for w in ctrl['worst']:
+                w['command'] = w['command'].replace(out, 'DIR')
         if args.figures_prefix:
             for figure in sorted(Path(out, 'figures').glob('*.png')):
                 dest = ROOT / 'docs' / 'figures' / f'{args.figures_prefix}{figure.name}'
