@@ -171,7 +171,7 @@ def test_a_disturbance_holds_the_nozzle_on_the_stop_only_while_it_presses():
 
 
 def test_shaft_mode_of_the_equations_is_315_hz_with_damping_0006():
-    """Linearise the typed-in equations (Bn = 5): the structural pair of the README."""
+    """Linearise the typed-in equations (Bn = 5): the structural pair of docs/model.md."""
     eps = 1e-9
     A = np.zeros((4, 4))
     for j in range(4):
