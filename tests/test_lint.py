@@ -10,7 +10,8 @@ ROOT = Path(__file__).resolve().parents[1]
 TARGETS = ['tvc_core', 'tvc_ros', 'tvc_plant_node', 'tvc_controller_node', 'tvc_autopilot_node',
            'tvc_bringup', 'tvc_canopen_driver', 'scripts/bench.py', 'scripts/results_table.py',
            'scripts/mutation.py', 'scripts/mutation_survivors.py', 'scripts/named_mutants.py',
-           'tests']
+           'scripts/measurements.py', 'scripts/campaign_record.py', 'scripts/attack_bench.py',
+           'scripts/effects_sweep.py', 'tests']
 
 
 def test_flake8_is_clean():
