@@ -7,12 +7,17 @@ this machine never share a domain (``pid % 100`` collided about once in a hundre
 ``ROS_DOMAIN_ID`` set in the environment is used as it is (and locked, so that allocating runs
 avoid it); :func:`allocate_domain` gives a test a further domain of its own.
 
+``colcon_workspace``: one ``colcon build`` of ros2_ws/ for every test that needs the install.
+
 Hypothesis: the ``ci`` profile (derandomized, no example database) is loaded when ``CI`` is set
 or ``HYPOTHESIS_PROFILE=ci``; ``HYPOTHESIS_PROFILE`` names any registered profile.
 """
 
 import fcntl
 import os
+from pathlib import Path
+import subprocess
+import sys
 
 from hypothesis import settings
 import pytest
@@ -67,6 +72,22 @@ if _profile:
 def spare_domain_id():
     """A second ROS domain for the tests that must not meet the HIL runs' nodes."""
     return allocate_domain()
+
+
+@pytest.fixture(scope='session')
+def colcon_workspace(tmp_path_factory):
+    """``colcon build`` of ros2_ws/ (what a ROS 2 user does), once per test session: the
+    install directory (its ``setup.bash`` puts the packages on the ROS 2 paths)."""
+    root = Path(__file__).resolve().parents[1]
+    base = tmp_path_factory.mktemp('ws')
+    proc = subprocess.run(
+        [str(Path(sys.executable).parent / 'colcon'), 'build', '--base-paths',
+         str(root / 'ros2_ws' / 'src'), '--build-base', str(base / 'build'), '--install-base',
+         str(base / 'install'), '--event-handlers', 'console_direct-'],
+        cwd=str(base), capture_output=True, text=True, timeout=300,
+        env={**os.environ, 'COLCON_LOG_PATH': str(base / 'log')})
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    return base / 'install'
 
 
 @pytest.fixture(scope='session')

@@ -53,17 +53,9 @@ def realtime(tmp_path_factory):
     return hil(tmp_path_factory, 'realtime')
 
 
-def test_colcon_workspace_has_the_ros2_run_layout(tmp_path):
+def test_colcon_workspace_has_the_ros2_run_layout(colcon_workspace):
     """`colcon build` in ros2_ws/ installs each executable where `ros2 run` looks for it."""
-    base = tmp_path / 'ws'
-    proc = subprocess.run(
-        [str(Path(sys.executable).parent / 'colcon'), 'build', '--base-paths',
-         str(ROOT / 'ros2_ws' / 'src'), '--build-base', str(base / 'build'), '--install-base',
-         str(base / 'install'), '--event-handlers', 'console_direct-'],
-        cwd=str(tmp_path), capture_output=True, text=True, timeout=300,
-        env={**os.environ, 'COLCON_LOG_PATH': str(base / 'log')})
-    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
-    install = base / 'install'
+    install = colcon_workspace
     for pkg, exe in PACKAGES.items():
         assert (install / pkg / 'lib' / pkg / exe).is_file(), (pkg, exe)
         assert (install / pkg / 'share' / pkg / 'package.xml').is_file()

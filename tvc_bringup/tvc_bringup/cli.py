@@ -6,17 +6,19 @@ from .hil import verb_hil
 from .replay import verb_replay
 
 __all__ = ['verb_hil', 'verb_replay', 'verb_record', 'verb_params', 'verb_view',
-           'default_parameters',
-           'record_parameters']
+           'default_parameters', 'record_parameters', 'CONFIG_FILES', 'CONFIG_SCENARIO']
 
 # node -> (package that installs its parameter file, file name)
 CONFIG_FILES = {'tvc_plant': ('tvc_plant_node', 'plant.yaml'),
                 'tvc_controller': ('tvc_controller_node', 'controller.yaml'),
                 'tvc_autopilot': ('tvc_autopilot_node', 'autopilot.yaml'),
                 'tvc_canopen_driver': ('tvc_canopen_driver', 'canopen_driver.yaml')}
+# the scenario whose parameters those files hold (what the launch file runs)
+CONFIG_SCENARIO = 'robust'
 
 
-def default_parameters(node: str, scenario_name: str = 'robust', clock: str = 'realtime') -> str:
+def default_parameters(node: str, scenario_name: str = CONFIG_SCENARIO,
+                       clock: str = 'realtime') -> str:
     """The parameter file of ``node`` for a scenario, as YAML text with a header."""
     import yaml
     from tvc_core.scenarios import scenario
@@ -182,7 +184,7 @@ def verb_params(subparsers) -> None:
         'for one of the scenarios; the files in <package>/config/ are these, for robust.')
     p.add_argument('node', choices=('plant', 'controller', 'autopilot', 'canopen_driver'))
     from tvc_core.scenarios import SCENARIOS
-    p.add_argument('--scenario', choices=SCENARIOS, default='robust')
+    p.add_argument('--scenario', choices=SCENARIOS, default=CONFIG_SCENARIO)
     p.add_argument('--clock', choices=('realtime', 'lockstep'), default='realtime')
     p.set_defaults(func=_run_params)
 

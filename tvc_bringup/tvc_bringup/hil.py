@@ -36,9 +36,10 @@ import yaml
 from tvc_core.bag import BagError
 from tvc_core.controllers import HIL_CONTROLLER_KINDS
 from tvc_core.errors import UserError
+from tvc_core.interface import rig_topic_regex
 from tvc_core.options import add_run_options, check_workload, number
 from tvc_core.params import ChannelConfig, CHANNEL_NAMES, PLANT_SECTIONS, to_mapping
-from tvc_core.recorded_run import channel_constants, CUSTOM_KEY, plant_record
+from tvc_core.recorded_run import CUSTOM_KEY, hil_custom_data, plant_record, run_name
 from tvc_core.scenarios import scenario
 from tvc_core.timing import cpu_steal_ticks, next_cycle_ns, StealRecord
 
@@ -443,10 +444,8 @@ def run_hil(args) -> int:
     elif duration > REALTIME_LONG_S and not args.long:
         raise UserError(f'--duration {duration:g}: a realtime run of more than '
                         f'{REALTIME_LONG_S:g} s of wall time; add --long if you mean it')
-    stamp = time.strftime('%Y%m%d-%H%M%S')
     run_dir = os.path.abspath(args.out or os.path.join(
-        'bags', f'{args.scenario}-{args.clock}-{args.controller}-{stamp}'
-        + args.namespace.replace('/', '-')))
+        'bags', run_name(args.scenario, args.clock, args.controller, args.namespace)))
     if os.path.exists(os.path.join(run_dir, 'metadata.yaml')):
         raise UserError(f'{run_dir} already holds a bag; choose another --out')
     b = Bringup(run_dir, ros_args=rig_ros_args(args.namespace, lockstep))
@@ -455,12 +454,11 @@ def run_hil(args) -> int:
     # in tvc sim
     epoch_ns = 0 if lockstep else next_cycle_ns(time.time_ns() + int(args.startup * 1e9),
                                                 int(round(1e9 / args.rate)))
-    custom = {'source': 'tvc hil', 'scenario': args.scenario, 'controller': args.controller,
-              'clock': args.clock, 'seed': args.seed, 'rate_hz': args.rate,
-              'drive': args.drive,
-              'sensors': args.sensors, 'duration_s': duration, 'epoch_ns': epoch_ns,
-              'started_ns': time.time_ns(), 'namespace': args.namespace,
-              'channels': {c: channel_constants(channels[c], plants[c]) for c in channels}}
+    custom = hil_custom_data(source='tvc hil', scenario=args.scenario,
+                             controller=args.controller, clock=args.clock, seed=args.seed,
+                             rate_hz=args.rate, drive=args.drive, sensors=args.sensors,
+                             duration_s=duration, epoch_ns=epoch_ns, namespace=args.namespace,
+                             channels=channels, plants=plants)
     if args.plant_params:
         custom.update(plant_record(channels, plants, os.path.abspath(args.plant_params)))
     stopping = {'signal': None}
@@ -562,7 +560,7 @@ class _Run:
     def start(self) -> None:
         args, b, run_dir = self.args, self.b, self.b.run_dir
         # a rig in a namespace records its own topics (and the shared /diagnostics)
-        only = {'regex': f'^{args.namespace}/|^/diagnostics$'} if args.namespace else {}
+        only = {'regex': rig_topic_regex(args.namespace)} if args.namespace else {}
         rec = b.start('tvc_recorder', {PARAMETER_FILE_KEY: {'ros__parameters': {
             'output': run_dir, 'custom_data': json.dumps({CUSTOM_KEY: json.dumps(self.custom)}),
             'stats_file': self.stats['tvc_recorder'], **only, **self.recorder_time}}})

@@ -40,7 +40,17 @@ from tvc_ros.polling import Poller
 from tvc_ros.qos import accepting_all
 from tvc_ros.runner import main_for
 
-__all__ = ['RecorderNode', 'main']
+__all__ = ['RecorderNode', 'main', 'selection_text']
+
+
+def selection_text(topics: list[str], regex: str, exclude: str) -> str:
+    """What a recorder of these settings records, in words: 'all topics', 'the topics
+    '^/left/|^/diagnostics$' finds', '/a, /b and the topics 'x' finds', each with 'except
+    those 'EXCLUDE' finds' when ``exclude`` is set."""
+    found = f"the topics {regex!r} finds" if regex else ''
+    named = ', '.join(topics)
+    text = (f'{named} and {found}' if named and found else named or found or 'all topics')
+    return text + (f' except those {exclude!r} finds' if exclude else '')
 
 
 class RecorderNode(TvcNode):
@@ -133,8 +143,8 @@ class RecorderNode(TvcNode):
         self.create_timer(self.flush_s, self._flush, clock=self.steady)
         self.create_timer(self.poll_s, self._take_all, clock=self.steady)
         self._discover()
-        self.get_logger().info(f'recording {"all topics" if not self.topics else self.topics} '
-                               f'into {self.output}')
+        self.get_logger().info(f'recording {selection_text(self.topics, self.regex, self.exclude)}'
+                               f' into {self.output}')
 
     def _wanted(self, name: str) -> bool:
         if (self.topics or self.regex_re is not None) and name not in self.topics and not (

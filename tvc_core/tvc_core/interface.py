@@ -27,7 +27,8 @@ from .params import CHANNEL_NAMES
 __all__ = ['QosSpec', 'TopicSpec', 'TOPICS', 'SENSOR_DATA', 'RELIABLE', 'LATCHED',
            'motor_joint', 'nozzle_joint', 'topic', 'controller_state_names', 'rho_names',
            'SIM_LOAD_NAMES', 'REFERENCE_NAMES', 'LOCKSTEP_DEPTH', 'DRIVE_COMMANDER_TOPIC',
-           'qos_dict', 'NAMESPACE', 'DiagnosticRecord', 'DIAGNOSTIC_LEVELS', 'rig_namespace']
+           'qos_dict', 'NAMESPACE', 'DiagnosticRecord', 'DIAGNOSTIC_LEVELS', 'rig_namespace',
+           'rig_topic_regex']
 
 NAMESPACE = '/tvc'
 DRIVE_COMMANDER_TOPIC = '/tvc/drive/commander'
@@ -175,6 +176,13 @@ def rig_namespace(topic_names) -> str:
         raise ValueError(f'it holds the topics of {len(found)} rigs ('
                          + ', '.join(f'{n}{suffix}' for n in found) + '); give the namespace')
     return found[0] if found else ''
+
+
+def rig_topic_regex(namespace: str) -> str:
+    """The regular expression of the topics a recorder of the rig in ``namespace`` ('/left')
+    keeps: the rig's own and the shared /diagnostics; '' (no filter: every topic) in none."""
+    name = namespace.strip('/')
+    return f'^/{name}/|^/diagnostics$' if name else ''
 
 
 def qos_dict(q: QosSpec) -> dict:

@@ -32,7 +32,7 @@ from .reference import ReferenceSample, ReferenceTracker
 from .sim import ChannelRun, SimResult
 
 __all__ = ['write_run', 'read_run', 'RunData', 'channel_constants', 'plant_record',
-           'CUSTOM_KEY']
+           'CUSTOM_KEY', 'hil_custom_data', 'run_name']
 
 CUSTOM_KEY = 'tvc'
 SUITE_TOPICS = ('/tvc/motor/joint_states', '/tvc/nozzle/joint_states',
@@ -53,6 +53,33 @@ def channel_constants(cfg: ChannelConfig, plant: ChannelConfig | None = None) ->
             'max_reference_rate_rad_s': cfg.supervisor.max_reference_rate_rad_s,
             'max_reference_accel_rad_s2': cfg.supervisor.max_reference_accel_rad_s2,
             'reference_timeout_s': cfg.supervisor.reference_timeout_s}
+
+
+def hil_custom_data(*, source: str, scenario: str, controller: str, clock: str, seed: int,
+                    rate_hz: float, drive: str, sensors: str, duration_s: float, epoch_ns: int,
+                    namespace: str, channels: dict[str, ChannelConfig],
+                    plants: dict[str, ChannelConfig] | None = None,
+                    started_ns: int | None = None) -> dict:
+    """What the bag of a run of the ROS suite keeps in ``custom_data['tvc']`` (``tvc hil``, the
+    launch file): the scenario and controller the report judges, the time origin
+    (``epoch_ns``) and ``duration_s`` of the scenario, and the per-channel constants
+    (:func:`channel_constants`; ``plants``: the true plant where it differs)."""
+    plants = channels if plants is None else plants
+    return {'source': source, 'scenario': scenario, 'controller': controller, 'clock': clock,
+            'seed': seed, 'rate_hz': rate_hz, 'drive': drive, 'sensors': sensors,
+            'duration_s': duration_s, 'epoch_ns': epoch_ns,
+            'started_ns': time.time_ns() if started_ns is None else started_ns,
+            'namespace': namespace,
+            'channels': {c: channel_constants(channels[c], plants[c]) for c in channels}}
+
+
+def run_name(scenario: str, clock: str, controller: str, namespace: str = '',
+             when_s: float | None = None) -> str:
+    """The name of a HIL run (its directory under ``bags/``):
+    ``<scenario>-<clock>-<controller>-<YYYYmmdd-HHMMSS>`` in local time (``when_s``: seconds
+    since the epoch; default now), then the namespace's tokens (``/lab/left``: ``-lab-left``)."""
+    stamp = time.strftime('%Y%m%d-%H%M%S', time.localtime(when_s))
+    return f'{scenario}-{clock}-{controller}-{stamp}' + namespace.replace('/', '-')
 
 
 def _stamp(ns: int) -> dict:
