@@ -409,6 +409,90 @@ def campaign(runs: int, scaling_runs: int, repeats: int) -> dict:
     return out
 
 
+def replay_rate(rates=(1.0, 2.0, 4.0, 8.0), runs: int = 3, duration: float = 20.0) -> dict:
+    """``tvc replay -r R`` on a ``duration`` s robust bag of ``tvc sim --out`` (about 6,100
+    messages a second, as the suite records), as a subscriber of /tvc/reference in this process
+    sees it: the achieved rate (bag time over wall time between the first and the last
+    reference received), how late the latest reference came against the bag's timing divided
+    by R (counted from the first), and the wall time of the whole command. Run it alone (under
+    ``heavy``): it measures this machine."""
+    import threading
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from trajectory_msgs.msg import JointTrajectory
+    from tvc_core.cdr import peek_header
+    tmp = tempfile.mkdtemp(prefix='tvc-bench-replay-')
+    bag = os.path.join(tmp, 'robust')
+    subprocess.run([sys.executable, '-m', 'tvc_core.cli', 'sim', '--scenario', 'robust',
+                    '--duration', str(duration), '--out', bag], check=True, capture_output=True)
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node('tvc_bench_replay', context=context)
+    received = []
+    node.create_subscription(
+        JointTrajectory, '/tvc/reference',
+        lambda data: received.append((time.monotonic_ns(), peek_header(data)[0])),
+        QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT), raw=True)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner.start()
+    out = {'bag_s': duration, 'runs': {}}
+    try:
+        for rate in rates:
+            entries = []
+            for _ in range(runs):
+                received.clear()
+                t0 = time.perf_counter()
+                proc = subprocess.run([sys.executable, '-m', 'tvc_core.cli', 'replay', bag,
+                                       '-r', f'{rate:g}', '--disable-keyboard-controls'],
+                                      capture_output=True, text=True, stdin=subprocess.DEVNULL)
+                wall = time.perf_counter() - t0
+                got = sorted(received)
+                if proc.returncode != 0 or len(got) < 2:
+                    entries.append({'error': proc.stderr[-300:] or 'nothing received'})
+                    continue
+                recv0, stamp0 = got[0]
+                late_ms = [((r - recv0) - (s - stamp0) / rate) * 1e-6 for r, s in got]
+                span_s = (got[-1][1] - stamp0) * 1e-9
+                entries.append({
+                    'achieved_rate': round(span_s / ((got[-1][0] - recv0) * 1e-9), 3),
+                    'latest_late_ms': round(max(late_ms), 1),
+                    'late_at_end_ms': round(late_ms[-1], 1),
+                    'references_received': len(got), 'command_wall_s': round(wall, 2),
+                    'summary': proc.stdout.strip().splitlines()[-1:],
+                    'warnings': [line for line in proc.stderr.splitlines()
+                                 if 'behind' in line or 'keep up' in line]})
+            out['runs'][f'{rate:g}'] = entries
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+        import shutil
+        shutil.rmtree(tmp, ignore_errors=True)
+    return out
+
+
+def print_replay_rate(res: dict) -> None:
+    load = res['machine']['loadavg_1_5_15']
+    print(f'load {load[0]:.2f} before, {res["machine"]["loadavg_after"][0]:.2f} after')
+    for rate, entries in res['runs'].items():
+        ok = [e for e in entries if 'error' not in e]
+        if not ok:
+            print(f'tvc replay -r {rate}: failed: {entries[0]["error"]}')
+            continue
+
+        def span(key, unit=''):
+            values = sorted(e[key] for e in ok)
+            return f'{values[0]:g}-{values[-1]:g}{unit}'
+        print(f'tvc replay -r {rate} of a {res["bag_s"]:g} s robust bag: achieved rate '
+              f'{span("achieved_rate")} over {len(ok)} runs, the latest reference '
+              f'{span("latest_late_ms", " ms")} late, the whole command '
+              f'{span("command_wall_s", " s")}; its summary: {ok[-1]["summary"]}'
+              + (f'; warned: {ok[-1]["warnings"]}' if ok[-1]['warnings'] else ''))
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--offline', action='store_true', help='skip the ROS runs')
@@ -423,8 +507,18 @@ def main() -> int:
                     'figures (a few minutes)')
     ap.add_argument('--campaign-runs', type=int, default=1000)
     ap.add_argument('--scaling-runs', type=int, default=240)
+    ap.add_argument('--replay', action='store_true', help='only tvc replay\'s achieved rate '
+                    'at -r 1, 2, 4, 8 on a 20 s robust bag (--repeats runs each)')
     args = ap.parse_args()
     load = os.getloadavg()
+    if args.replay:
+        res = replay_rate(runs=args.repeats, duration=args.duration)
+        res['machine'] = {'loadavg_1_5_15': load, 'loadavg_after': os.getloadavg()}
+        if args.json:
+            print(json.dumps(res, indent=2))
+        else:
+            print_replay_rate(res)
+        return 0
     # the figures depend on how the interpreter was built (README, Speed): say which one
     python = f'{os.path.realpath(sys.executable)} {sys.version.split()[0]}'
     if args.campaign:
