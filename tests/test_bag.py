@@ -538,6 +538,9 @@ def test_random_messages_round_trip_exactly(tmp_path, records, chunk_size):
     reader = BagReader(bag_dir, strict=True)
     got = [(m.topic, m.log_time_ns, m.publish_time_ns, m.data) for m in reader.messages()]
     assert got == sorted(records, key=lambda r: r[1])              # stable: ties keep order
+    with open(next(bag_dir.glob('*.mcap')), 'rb') as f:          # the order mcap's reader gives
+        assert got == [(c.topic, m.log_time, m.publish_time, m.data) for _, c, m in
+                       make_reader(f).iter_messages(log_time_order=True)]
     only_b = [(m.topic, m.log_time_ns, m.publish_time_ns, m.data) for m in reader.messages('/b')]
     assert only_b == [r for r in sorted(records, key=lambda r: r[1]) if r[0] == '/b']
     assert reader.metadata['message_count'] == len(records)

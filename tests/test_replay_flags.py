@@ -164,3 +164,30 @@ def test_the_playback_clock_pauses_steps_and_changes_rate_without_going_back():
     clock.set_rate(0.5)
     clock.jump(0)                                          # a jump back is ignored
     assert clock.now_ns() >= t
+
+
+def test_the_summary_gives_the_rate_achieved_and_falling_behind_is_said_once(tmp_path):
+    """A dense bag (20,000 messages over 2 s): at -r 1 the bag's timing is kept, and the last
+    line says so; at -r 1000 (2 ms asked) no machine keeps up: one warning says by how much
+    it fell behind, and the last line gives the rate it reached."""
+    out = tmp_path / 'dense'
+    with BagWriter(out) as w:
+        w.add_topic('/chatter', 'std_msgs/msg/String', RELIABLE)
+        for k in range(20_000):
+            w.write_message('/chatter', {'data': str(k)}, log_time_ns=OFFSET_NS + k * 100_000,
+                            publish_time_ns=OFFSET_NS + k * 100_000)
+    for rate in ('1', '1000'):
+        proc = replay(str(out), '-r', rate, '--start-delay', '0')
+        stdout, stderr = proc.communicate(timeout=120)
+        assert proc.returncode == 0, stderr
+        summary = stdout.strip().splitlines()[-1]
+        assert summary.startswith(f'replayed 20000 messages from {out}: 2.000 s of the bag in ')
+        achieved = float(summary.split(', rate ')[1].split()[0])
+        assert f'(-r {rate}), at most ' in summary and summary.endswith(' ms behind its timing')
+        behind = [line for line in stderr.splitlines() if 'cannot keep up' in line]
+        if rate == '1':
+            assert 0.95 < achieved < 1.01, summary
+        else:
+            assert achieved < 1000.0 and len(behind) == 1, stderr
+            assert behind[0].startswith('warning: cannot keep up with -r 1000: ')
+            assert " ms behind the bag's timing " in behind[0]

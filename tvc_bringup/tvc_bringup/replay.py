@@ -24,15 +24,22 @@ replays up to its last complete chunk, with a warning.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+import itertools
 import os
 import re
 import sys
 import threading
 import time
 
-__all__ = ['verb_replay', 'replay', 'PlaybackClock', 'qos_overrides']
+__all__ = ['verb_replay', 'replay', 'PlaybackClock', 'qos_overrides', 'ReplayResult',
+           'LATE_TOLERANCE_S']
 
 RATE_STEP = 1.1            # the arrow keys' rate factor (rosbag2: +-10 %)
+# how far behind the bag's timing (wall time) a replay may fall before it says it cannot keep
+# up: what a loaded two-core machine adds to a wake-up, at the rates it can keep (docs/ros2.md)
+LATE_TOLERANCE_S = 0.05
+CLOCK_EVERY = 256          # messages between two readings of the clock, at the least
 
 
 def verb_replay(subparsers) -> None:
@@ -222,6 +229,8 @@ class PlaybackClock:
         self.paused = paused
         self._steps = 0
         self.stopped = False
+        self._paused_since = self._anchor_wall
+        self.paused_total_s = 0.0          # wall seconds spent in the pauses that have ended
 
     def now_ns(self) -> int:
         with self._cond:
@@ -241,6 +250,7 @@ class PlaybackClock:
             if not self.paused:
                 self._reanchor()
                 self.paused = True
+                self._paused_since = time.monotonic()
             self._cond.notify_all()
 
     def resume(self) -> None:
@@ -248,6 +258,7 @@ class PlaybackClock:
             if self.paused:
                 self._anchor_wall = time.monotonic()
                 self.paused = False
+                self.paused_total_s += self._anchor_wall - self._paused_since
             self._cond.notify_all()
 
     def toggle(self) -> None:
@@ -302,6 +313,59 @@ class PlaybackClock:
                 wait = 0.1 if self.paused else min(0.1, (bag_ns - now) * 1e-9 / self.rate)
                 self._cond.wait(wait)
             return False
+
+
+@dataclass(frozen=True)
+class ReplayResult:
+    """What a replay published: ``messages``, the bag time they span (``bag_s``) and the wall
+    time that took (``wall_s``, pauses and ``--delay`` left out), their ratio
+    (``achieved_rate``), and how far the messages fell behind the bag's timing at most
+    (``max_late_s``, wall seconds, where the clock was read)."""
+
+    messages: int
+    bag_s: float
+    wall_s: float
+    achieved_rate: float
+    max_late_s: float
+
+
+class Pace:
+    """How the replay keeps the bag's timing: the wall time from the first message to the last
+    (less pauses and delays), and the lateness seen, said once past :data:`LATE_TOLERANCE_S`."""
+
+    def __init__(self, clock: PlaybackClock, log) -> None:
+        self.clock, self.log = clock, log
+        self.first = self.last = None        # (bag ns, wall s, paused s) of the first, the last
+        self.idle_s = 0.0
+        self.max_late_s = 0.0
+        self.warned = False
+
+    def idle(self, seconds: float) -> None:
+        self.idle_s += seconds
+
+    def published(self, due_ns: int) -> None:
+        self.last = (due_ns, time.monotonic(), self.idle_s + self.clock.paused_total_s)
+        if self.first is None:
+            self.first = self.last
+
+    def check(self, late_ns: int, due_ns: int) -> None:
+        """The clock was at ``late_ns`` past a message's time (bag ns) when it went out."""
+        late_s = late_ns * 1e-9 / self.clock.rate
+        self.max_late_s = max(self.max_late_s, late_s)
+        if late_s > LATE_TOLERANCE_S and not self.warned:
+            self.warned = True
+            into = 0.0 if self.first is None else (due_ns - self.first[0]) * 1e-9
+            self.log(f'warning: cannot keep up with -r {self.clock.rate:g}: '
+                     f'{1e3 * late_s:.0f} ms behind the bag\'s timing {into:.2f} s into it, '
+                     'playing on as fast as it can (the last line gives the rate achieved)')
+
+    def result(self, messages: int) -> ReplayResult:
+        if self.first is None or self.last is self.first:
+            return ReplayResult(messages, 0.0, 0.0, 0.0, self.max_late_s)
+        bag_s = (self.last[0] - self.first[0]) * 1e-9
+        wall_s = (self.last[1] - self.first[1]) - (self.last[2] - self.first[2])
+        return ReplayResult(messages, bag_s, wall_s, bag_s / wall_s if wall_s > 0 else 0.0,
+                            self.max_late_s)
 
 
 def _keyboard(clock: PlaybackClock, log) -> threading.Thread | None:
@@ -362,9 +426,10 @@ def replay(bag: str, rate: float = 1.0, topics: list[str] | None = None, loop: b
            exclude_topics: tuple = (), exclude_regex: str = '', remap: tuple = (),
            qos_overrides_path: str | None = None, delay: float = 0.0,
            start_offset: float = 0.0, playback_duration: float = 0.0,
-           start_paused: bool = False, keyboard: bool = True) -> int:
-    """Replay ``bag``; returns the number of messages published. ``clock``: the /clock rate
-    in Hz (0: none; ``True`` is 40 Hz)."""
+           start_paused: bool = False, keyboard: bool = True) -> 'ReplayResult':
+    """Replay ``bag``; what was published, and at what rate. ``clock``: the /clock rate
+    in Hz (0: none; ``True`` is 40 Hz). Falling more than :data:`LATE_TOLERANCE_S` behind the
+    bag's timing is said once, through ``log``."""
     import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     from tvc_core.bag import BagError, log_time_offset_ns, open_bag
@@ -395,6 +460,7 @@ def replay(bag: str, rate: float = 1.0, topics: list[str] | None = None, loop: b
     rclpy.init(args=['tvc_replay'] + ros_args if ros_args else None, context=context)
     node = rclpy.create_node('tvc_replay', context=context)
     playback = PlaybackClock(start_ns, rate, paused=start_paused)
+    pace = Pace(playback, log)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
     spinner = threading.Thread(target=executor.spin, daemon=True)
@@ -430,6 +496,10 @@ def replay(bag: str, rate: float = 1.0, topics: list[str] | None = None, loop: b
                     time.sleep(1.0 / clock_hz)
             clock_thread = threading.Thread(target=tick, daemon=True)
         time.sleep(start_delay)
+        publish = {name: pub.publish for name, pub in pubs.items()}
+        # the first chunk is read before the clock starts, so the first message is not late
+        messages = iter(reader.messages(list(publish)))
+        pending = next(messages, None)
         playback.start(start_ns)
         if start_paused:
             log('paused: press space (or call /tvc_replay/resume) to play, the right arrow '
@@ -440,27 +510,43 @@ def replay(bag: str, rate: float = 1.0, topics: list[str] | None = None, loop: b
         while True:
             if delay:
                 time.sleep(delay)
+                pace.idle(delay)
             span_end = start_ns
-            for m in reader.messages(list(pubs)):
+            played = -1             # bag time known to be playing: what is due by it goes out
+            if pending is not None:
+                messages = itertools.chain([pending], messages)
+                pending = None
+            for m in messages:
                 if m.log_time_ns < start_ns:
                     continue
                 if end_ns is not None and m.log_time_ns > end_ns:
                     break
-                if not playback.wait_until(m.log_time_ns + shift) or not context.ok():
-                    return published
-                pubs[m.topic].publish(m.data)
+                due = m.log_time_ns + shift
+                # the clock is asked for a message that may not be due yet, for each while
+                # paused (one per step) and every CLOCK_EVERY messages (to see how late they
+                # are); a burst that is due goes out at once
+                if due > played or playback.paused or not published % CLOCK_EVERY:
+                    if not playback.wait_until(due) or not context.ok():
+                        return pace.result(published)
+                    played = playback.now_ns()
+                    pace.check(played - due, due)
+                publish[m.topic](m.data)
                 published += 1
+                pace.published(due)
                 span_end = m.log_time_ns
             if not loop:
                 break
             # the next pass plays on a later bag time: the clock keeps going forward
             shift += span_end - start_ns + 1
+            messages = iter(reader.messages(list(publish)))
+            pending = next(messages, None)
             playback.jump(start_ns + shift)
+        result = pace.result(published)
         playback.pause()             # the clock stops with the last message
         for p in pubs.values():      # let reliable subscribers take the tail
             p.wait_for_all_acked(rclpy.duration.Duration(seconds=2.0))
     except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        result = pace.result(published)
     except BagError:
         raise
     finally:
@@ -472,16 +558,19 @@ def replay(bag: str, rate: float = 1.0, topics: list[str] | None = None, loop: b
             spinner.join(timeout=2.0)
         node.destroy_node()
         rclpy.try_shutdown(context=context)
-    return published
+    return result
 
 
 def _run(args) -> int:
-    n = replay(args.bag, args.rate, args.topics, args.loop, args.clock, args.start_delay,
-               log=lambda s: print(s, file=sys.stderr), regex=args.regex,
-               exclude_topics=tuple(args.exclude_topics), exclude_regex=args.exclude_regex,
-               remap=tuple(args.remap), qos_overrides_path=args.qos_profile_overrides_path,
-               delay=args.delay, start_offset=args.start_offset,
-               playback_duration=args.playback_duration, start_paused=args.start_paused,
-               keyboard=not args.disable_keyboard_controls)
-    print(f'replayed {n} messages from {args.bag}')
+    result = replay(args.bag, args.rate, args.topics, args.loop, args.clock, args.start_delay,
+                    log=lambda s: print(s, file=sys.stderr), regex=args.regex,
+                    exclude_topics=tuple(args.exclude_topics), exclude_regex=args.exclude_regex,
+                    remap=tuple(args.remap), qos_overrides_path=args.qos_profile_overrides_path,
+                    delay=args.delay, start_offset=args.start_offset,
+                    playback_duration=args.playback_duration, start_paused=args.start_paused,
+                    keyboard=not args.disable_keyboard_controls)
+    print(f'replayed {result.messages} messages from {args.bag}' + (
+        f': {result.bag_s:.3f} s of the bag in {result.wall_s:.3f} s, rate '
+        f'{result.achieved_rate:.3g} (-r {args.rate:g}), at most '
+        f'{1e3 * result.max_late_s:.1f} ms behind its timing' if result.wall_s > 0.0 else ''))
     return 0

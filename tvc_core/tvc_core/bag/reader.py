@@ -9,6 +9,7 @@ from __future__ import annotations
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 import heapq
+import io
 import itertools
 import os
 from pathlib import Path
@@ -17,6 +18,7 @@ from typing import Any, BinaryIO
 import warnings
 import zlib
 
+from mcap.data_stream import ReadDataStream
 from mcap.exceptions import EndOfFile, RecordLengthLimitExceeded
 from mcap.opcode import Opcode
 from mcap.reader import FOOTER_SIZE, SeekingReader
@@ -109,6 +111,40 @@ class _KnownSummaryReader(SeekingReader):
 
     def get_summary(self) -> Summary:
         return self._known_summary
+
+    def in_log_time_order(self, topics: set[str] | None
+                          ) -> Iterator[tuple[Schema | None, Channel, Message]]:
+        """What ``iter_messages(topics, log_time_order=True)`` yields, in the same order (log
+        time, then chunk offset, then place in the chunk), through a heap of plain tuples: mcap's
+        queue orders Python objects by method calls, which cost more than reading the chunks
+        (docs/ros2.md, Replay, has the figures). A chunk is read once the heap's first message
+        is not before the chunk's first."""
+        summary = self._known_summary
+        if not summary.chunk_indexes:        # a file without chunks: mcap reads it whole
+            yield from self.iter_messages(topics, log_time_order=True)
+            return
+        chunks = sorted(
+            (c for c in summary.chunk_indexes if topics is None or not c.message_index_offsets
+             or any(summary.channels[i].topic in topics for i in c.message_index_offsets)),
+            key=lambda c: (c.message_start_time, c.chunk_start_offset))
+        heap: list = []
+        push, pop = heapq.heappush, heapq.heappop
+        channels, schemas = summary.channels, summary.schemas
+        k = 0
+        while k < len(chunks) or heap:
+            while k < len(chunks) and (not heap or chunks[k].message_start_time <= heap[0][0]):
+                offset = chunks[k].chunk_start_offset
+                self._stream.seek(offset + 1 + 8, io.SEEK_SET)
+                chunk = Chunk.read(ReadDataStream(self._stream))
+                for index, record in enumerate(breakup_chunk(chunk,
+                                                             validate_crc=self._validate_crcs)):
+                    if isinstance(record, Message):
+                        channel = channels[record.channel_id]
+                        if topics is None or channel.topic in topics:
+                            push(heap, (record.log_time, offset, index, channel, record))
+                k += 1
+            _, _, _, channel, record = pop(heap)
+            yield schemas.get(channel.schema_id) if channel.schema_id else None, channel, record
 
 
 def _record_name(stream: BinaryIO, offset: int) -> str:
@@ -281,8 +317,9 @@ class _McapFile:
         with open(self.path, 'rb') as stream:
             chunked: Iterator[tuple[Schema | None, Channel, Message]] = iter(())
             if self.summary.chunk_indexes or not self.scanned:
-                chunked = _KnownSummaryReader(stream, self.summary).iter_messages(
-                    wanted, log_time_order=log_time_order)
+                known = _KnownSummaryReader(stream, self.summary)
+                chunked = known.in_log_time_order(wanted) if log_time_order else \
+                    known.iter_messages(wanted, log_time_order=False)
             if log_time_order:
                 loose.sort(key=lambda item: item[2].log_time)
                 merged = heapq.merge(chunked, loose, key=lambda item: item[2].log_time)
