@@ -25,6 +25,7 @@ replays up to its last complete chunk, with a warning.
 from __future__ import annotations
 
 from dataclasses import dataclass
+import gc
 import itertools
 import os
 import re
@@ -500,6 +501,9 @@ def replay(bag: str, rate: float = 1.0, topics: list[str] | None = None, loop: b
         # the first chunk is read before the clock starts, so the first message is not late
         messages = iter(reader.messages(list(publish)))
         pending = next(messages, None)
+        # what exists now (modules, the node) stays out of the collector's full passes: one
+        # over it all holds the replay some 15 ms
+        gc.freeze()
         playback.start(start_ns)
         if start_paused:
             log('paused: press space (or call /tvc_replay/resume) to play, the right arrow '
