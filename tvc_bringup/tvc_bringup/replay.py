@@ -554,6 +554,7 @@ def replay(bag: str, rate: float = 1.0, topics: list[str] | None = None, loop: b
     except BagError:
         raise
     finally:
+        gc.unfreeze()
         playback.stop()                  # ends the clock thread, then the executor's
         if clock_thread is not None and clock_thread.is_alive():
             clock_thread.join(timeout=2.0)
