@@ -174,10 +174,11 @@ def test_a_lockstep_run_stops_the_nodes_then_the_recorder_when_the_plant_is_done
 
 
 @pytest.mark.parametrize('name, code', [('tvc_recorder', 2), ('tvc_controller', -9),
-                                        ('tvc_plant', 1), ('tvc_plant', 0)])
-def test_a_process_that_exits_first_ends_the_run_and_fails_it(name, code):
-    """The lockstep plant's clean exit ends a lockstep run; any other (a realtime plant's,
-    a recorder that refused its directory, a controller killed) is early."""
+                                        ('tvc_plant', 1), ('tvc_recorder', 0)])
+def test_a_process_that_exits_first_ends_the_run_and_fails_it_unless_it_was_stopped(name, code):
+    """A recorder that refused its directory, a controller killed, a plant that failed end the
+    run early and fail it; a node stopped by a signal from outside launch (status 0: a
+    terminal's Ctrl-C reaches the nodes before launch shuts down) ends it cleanly."""
     s = RigSupervisor(NODES, ends_with=None, last='tvc_recorder')
     step = s.exited(name, code)
     assert set(step.stop) == set(NODES) - {name, 'tvc_recorder'}
@@ -189,7 +190,8 @@ def test_a_process_that_exits_first_ends_the_run_and_fails_it(name, code):
         last = s.exited('tvc_recorder', 0)
     else:
         last = s.exited(rest[-1], 0)
-    assert last.error == f'{name} exited early (exit status {code}), so the rig was stopped'
+    assert last.error == (f'{name} exited early (exit status {code}), so the rig was stopped'
+                          if code else '')
 
 
 def test_after_ctrl_c_launch_stops_everyone_and_fails_only_on_a_bad_exit():

@@ -256,11 +256,11 @@ class Step:
 class RigSupervisor:
     """How a launched rig ends, told of each process exit (:meth:`exited`).
 
-    The clean exit of ``ends_with`` (the lockstep plant, done) ends the run: every other
-    process is stopped, then ``last`` (the recorder) once they have all exited. Any other exit
-    before launch shuts down (Ctrl-C) is early: the run is stopped the same way and fails.
-    When every process has exited, the step carries the error if the run failed or any exit
-    status was not 0.
+    The first exit before launch shuts down (Ctrl-C) ends the run: every other process is
+    stopped, then ``last`` (the recorder) once they have all exited. That is how a lockstep run
+    ends (``ends_with``, the plant, exits 0 when done); a process that exits with another status
+    first ended it early, and the run fails. When every process has exited, the step carries
+    the error if the run failed or any exit status was not 0.
     """
 
     def __init__(self, processes: list[str], *, ends_with: str | None = None,
@@ -279,7 +279,9 @@ class RigSupervisor:
         self.codes[name] = code
         if not self.stopping and not shutting_down:
             self.stopping = True
-            if not (name == self.ends_with and code == 0):
+            # a node stopped by a signal from outside launch exits 0 (a terminal's Ctrl-C
+            # reaches the nodes before launch shuts down): that ends the run, it does not fail it
+            if code != 0:
                 self.early = name
         stop = []
         if self.stopping and not shutting_down:

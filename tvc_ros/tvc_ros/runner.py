@@ -101,6 +101,10 @@ def run(make_node: Callable[[], TvcNode], name: str, args: list[str] | None = No
         pass
     finally:
         if node is not None:
+            # stopping: a second SIGINT (ros2 launch repeats a terminal's Ctrl-C) must not end
+            # the process midway through its clean-up (the recorder closing its bag); ignored
+            # from here on, through the interpreter's exit (SIGTERM and SIGKILL still end it)
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
             node.destroy_node()
         rclpy.try_shutdown()
     return status
