@@ -7,12 +7,17 @@ this machine never share a domain (``pid % 100`` collided about once in a hundre
 ``ROS_DOMAIN_ID`` set in the environment is used as it is (and locked, so that allocating runs
 avoid it); :func:`allocate_domain` gives a test a further domain of its own.
 
+Waiting: :func:`wait_until` is how a test waits for an event of another thread or process (a
+message, a log line, a state) -- polled up to a generous deadline, never a fixed sleep after which
+the event is assumed to have happened: a busy machine delays it by an amount nobody knows.
+
 Hypothesis: the ``ci`` profile (derandomized, no example database) is loaded when ``CI`` is set
 or ``HYPOTHESIS_PROFILE=ci``; ``HYPOTHESIS_PROFILE`` names any registered profile.
 """
 
 import fcntl
 import os
+import time
 
 from hypothesis import settings
 import pytest
@@ -37,6 +42,37 @@ def _lock(domain: int) -> bool:
     os.write(fd, f'{os.getpid()}\n'.encode())
     _held[domain] = fd
     return True
+
+
+def wait_until(condition, timeout_s: float, what, *, step=None, interval_s: float = 0.02):
+    """Until ``condition()`` returns something true, and that: between two tries ``step()``
+    (an executor turn, a rig's period) or else a sleep of ``interval_s``. After ``timeout_s``
+    an AssertionError says what was awaited: ``what``, or ``what()`` (the state last seen)."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        got = condition()
+        if got:
+            return got
+        if time.monotonic() >= deadline:
+            said = what() if callable(what) else what
+            raise AssertionError(f'{said} (waited {timeout_s:g} s)')
+        if step is None:
+            time.sleep(interval_s)
+        else:
+            step()
+
+
+def recorded_so_far(path) -> int:
+    """Messages in the finished chunks of a bag still being written (0 before the first): what
+    a test waits on to know that a run records."""
+    import warnings
+    from tvc_core.bag import BagError, BagReader, BagWarning
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter('ignore', BagWarning)
+            return BagReader(str(path)).message_count
+    except BagError:
+        return 0
 
 
 def allocate_domain() -> int:

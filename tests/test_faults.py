@@ -29,6 +29,8 @@ from tvc_core.params import CHANNEL_NAMES, ActuatorParams
 from tvc_ros.messages import reference_message, stamp_ns, time_msg
 from tvc_ros.qos import topic_qos
 
+from conftest import wait_until
+
 RATIO = ActuatorConstants.of(ActuatorParams()).nozzle_per_motor_rad
 MOTORS = [motor_joint('pitch'), motor_joint('yaw')]
 NOZZLES = [nozzle_joint('pitch'), nozzle_joint('yaw')]
@@ -73,7 +75,7 @@ class Rig:
         # efforts): the arrival would be when this executor got round to it, later under load
         self.commands = []
         self.loads = []             # (when the plant published it, as above; values by name)
-        self.diags = []
+        self.diags = []             # (when it was published, as above; statuses by name)
         self.io.create_subscription(JointState, '/tvc/motor/torque_command', lambda m, info:
                                     self.commands.append((published_at(info),
                                                           stamp_ns(m.header.stamp),
@@ -87,9 +89,11 @@ class Rig:
                                     self.plant_stamps.append(stamp_ns(m.header.stamp))
                                     if m.header.frame_id != self.drive_token else None,
                                     qos_profile_sensor_data)
-        self.io.create_subscription(DiagnosticArray, '/diagnostics', lambda m: self.diags.append(
-            (time.monotonic(), {s.name: (s.level, s.message, {v.key: v.value for v in s.values})
-                                for s in m.status})), topic_qos('/diagnostics'))
+        self.io.create_subscription(DiagnosticArray, '/diagnostics', lambda m, info:
+                                    self.diags.append((published_at(info), {
+                                        s.name: (s.level, s.message,
+                                                 {v.key: v.value for v in s.values})
+                                        for s in m.status})), topic_qos('/diagnostics'))
         self.arm_client = self.io.create_client(SetBool, '/tvc_controller/arm')
         self.ex = SingleThreadedExecutor(context=ctx)
         self.ex.add_node(node)
@@ -182,6 +186,12 @@ class Rig:
                 nxt += 0.001
             self.spin_once(timeout_sec=max(0.0, min(0.0005, nxt - time.monotonic())))
 
+    def run_until(self, condition, what, timeout_s=10.0, ref=0.0, **sample):
+        """Run as :meth:`run` does until ``condition()`` holds (its value is returned): how a
+        test waits for the node to get somewhere, however slow the machine."""
+        return wait_until(condition, timeout_s, what,
+                          step=lambda: self.run(0.01, ref=ref, **sample))
+
     def channel(self, name='pitch'):
         return self.node.loop.channels[0 if name == "pitch" else 1]
 
@@ -190,6 +200,19 @@ class Rig:
             if name in statuses:
                 return statuses[name]
         return None
+
+    def status(self, name, since, saying=lambda level, text, values: True, step=None,
+               timeout_s=10.0):
+        """The first status ``name`` published after ``since`` (monotonic) for which
+        ``saying(level, text, values)`` holds, waited for with samples and references flowing
+        as in :meth:`run` (or ``step()`` between two looks); AssertionError with the last
+        status seen if none comes within ``timeout_s``."""
+        def found():
+            return next((statuses[name] for t, statuses in self.diags if t > since
+                         and name in statuses and saying(*statuses[name])), None)
+        return wait_until(found, timeout_s, lambda: (
+            f'no {name!r} status as awaited published since the event; the last one seen: '
+            f'{self.last_status(name)}'), step=step or (lambda: self.run(0.01)))
 
     def arm(self, on=True):
         # wait for the service with the samples flowing (wait_for_service would block them
@@ -247,6 +270,19 @@ def torques_after(rig, t0):
     return [(t, e) for t, _, e in rig.commands if t >= t0]
 
 
+def holds_reference(rig, angle_rad, channel='pitch'):
+    """True once the channel tracks a reference of ``angle_rad`` the rig sent."""
+    reference = rig.channel(channel).tracker.reference
+    return reference is not None and reference.angle_rad == angle_rad
+
+
+def until_it_holds(rig, angle_rad):
+    """Run with references of ``angle_rad`` until the controller has one."""
+    rig.run_until(lambda: holds_reference(rig, angle_rad), lambda: (
+        f'no reference of {angle_rad} rad reached the controller: '
+        f'{rig.channel().tracker.reference}'), ref=angle_rad)
+
+
 def test_starts_disarmed_and_arms_on_fresh_samples_with_a_reference(ctx):
     rig = controller(ctx)
     try:
@@ -257,7 +293,8 @@ def test_starts_disarmed_and_arms_on_fresh_samples_with_a_reference(ctx):
             rig.spin(0.001)
         assert rig.channel().state == 'disarmed'
         assert not rig.commands             # a controller never armed commands nothing
-        rig.run(0.2)                        # now with references
+        rig.run_until(lambda: rig.channel().state == 'armed',   # now with references
+                      lambda: f'not armed: {rig.channel().state}, {rig.channel().reason}')
         assert rig.channel().state == 'armed'
     finally:
         rig.close()
@@ -283,13 +320,15 @@ def test_without_auto_arm_only_the_service_arms(ctx):
 def test_silent_sensors_give_the_safe_state_within_the_timeout(armed):
     rig = armed
     rig.run(0.2, ref=0.02)                  # a 0.02 rad error: the law commands torque
+    until_it_holds(rig, 0.02)
     t_last = time.monotonic()               # the last sample leaves now: the timeout's origin
     rig.stall_measure()
     last = rig.sample()
     assert abs(rig.answer(last)[0]) > 1e-3
     # the drive goes quiet; the controller sends nothing new (a command answers a sample), so
-    # the drive's own rules stop the torque; the controller itself faults at the timeout
-    end = time.monotonic() + 0.3
+    # the drive's own rules stop the torque; the controller itself faults at the timeout (the
+    # bound below, not this deadline, says how soon it must)
+    end = time.monotonic() + 5.0
     while rig.channel().state != 'fault' and time.monotonic() < end:
         rig.spin_once(timeout_sec=0.0005)
     t_fault = time.monotonic()
@@ -307,13 +346,17 @@ def test_silent_sensors_give_the_safe_state_within_the_timeout(armed):
     # max_command_age_periods old); from the fault on it sends nothing
     assert max(s for t, s, _ in rig.commands if t >= t_last) == last
     assert not [t for t, _, _ in rig.commands if t > t_fault + 0.005]
-    level, text, values = rig.last_status('tvc_controller: pitch')
+    level, text, values = rig.status('tvc_controller: pitch', t_fault, lambda level, text, _:
+                                     'stale' in text, step=lambda: rig.spin(0.01))
     assert level == b'\x02' and 'stale' in text
     # a dropout is a communication fault: once the stream is back and consistent for 100
     # samples, the channel that was driving resumes by itself
     t_back = time.monotonic()
     rig.stall_measure()
-    rig.run(0.3, ref=0.02)
+    # until it drives again: the stalls are counted up to there
+    rig.run_until(lambda: rig.channel().state == 'armed' and any(
+        abs(e[0]) > 1e-3 for _, e in torques_after(rig, t_back)), lambda: (
+        f'not driving again: {rig.channel().state}, {rig.channel().reason}'), ref=0.02)
     assert rig.channel().state == 'armed' and 'resumed' in rig.channel().reason
     after = torques_after(rig, t_back)
     assert after and after[0][1] == [0.0, 0.0]        # zero until it resumes
@@ -330,6 +373,8 @@ def test_a_data_fault_needs_an_explicit_re_arm(armed):
     assert rig.answer(rig.sample(motor=math.nan)) == [0.0, 0.0]
     assert rig.channel().state == 'fault'
     rig.run(0.3, ref=0.02)                  # consistent again: cleared, but not driving
+    rig.run_until(lambda: rig.channel().state != 'fault' and holds_reference(rig, 0.02),
+                  lambda: f'not cleared: {rig.channel().reason}', ref=0.02)
     assert rig.channel().state == 'disarmed'
     assert rig.answer(rig.sample()) == [0.0, 0.0]
     assert rig.arm(True).success
@@ -349,6 +394,7 @@ def test_bad_samples_fault_at_once(armed, fault, expect):
     the sample (then the plant applies it at its next period)."""
     rig = armed
     rig.run(0.1, ref=0.02)
+    until_it_holds(rig, 0.02)
     assert abs(rig.answer(rig.sample())[0]) > 1e-3      # driving before
     t0 = time.monotonic()
     bad = rig.sample(**fault)
@@ -367,7 +413,12 @@ def test_bad_samples_fault_at_once(armed, fault, expect):
 
 def test_frozen_transducer_faults(armed):
     rig = armed
-    rig.run(0.1, noise=False)               # identical transducer readings, 100 in a row
+    since_ns = time.time_ns()
+    # identical transducer readings, 100 in a row: until the controller has answered 100 (a
+    # stalled rig sends fewer in a given time, and the transport may drop some)
+    rig.run_until(lambda: sum(s > since_ns for _, s, _ in rig.commands) >= 100,
+                  lambda: f'{sum(s > since_ns for _, s, _ in rig.commands)} samples answered',
+                  noise=False)
     rig.answer(rig.sample(noise=False))
     assert rig.channel().state == 'fault'
     assert 'frozen' in rig.channel().reason
@@ -382,13 +433,18 @@ def test_frozen_transducer_faults(armed):
 ])
 def test_bad_references_are_refused_or_clamped_with_a_warning(armed, inject, why):
     rig = armed
+    t_inject = time.monotonic()
     inject(rig)
     rig.run(0.7)
     cc = rig.channel()
     assert cc.state == 'armed'
     assert abs(cc.tracker.reference.angle_rad) <= cc.tracker.limit_rad
+    # the controller's status that names the problem (it publishes every 0.5 s, later when the
+    # machine is busy)
+    level, text, values = rig.status('tvc_controller: inputs', t_inject,
+                                     lambda level, text, _: why in text)
+    assert cc.state == 'armed'
     assert all(math.isfinite(v) for _, _, e in rig.commands for v in e)
-    level, text, values = rig.last_status('tvc_controller: inputs')
     assert level == b'\x01' and why in text, text
 
 
@@ -493,7 +549,9 @@ def test_drive_watchdog_disables_torque(ctx):
         assert 0.05 - 0.002 < zero[0] - t_last < 0.05 + stall + 0.01, stall
         assert all(v['pitch/applied_torque_nm'] == 0.0 for t, v in rig.loads if t > zero[0])
         rig.spin(0.6)
-        level, text, _ = rig.last_status('tvc_plant: drive')
+        level, text, _ = rig.status('tvc_plant: drive', zero[0], lambda level, text, _:
+                                    'watchdog' in text, step=lambda: rig.spin(0.01))
+        assert all(v['pitch/applied_torque_nm'] == 0.0 for t, v in rig.loads if t > zero[0])
         assert level == b'\x02' and 'watchdog' in text
     finally:
         rig.close()
@@ -504,9 +562,13 @@ def test_drive_saturates_and_flags_and_drops_non_finite_commands(ctx):
     try:
         feed_until_applied(rig, [5.0, -5.0])          # saturated at +-1.5 N m
         feed(rig, [math.nan, 0.1], 0.02)
+        wait_until(lambda: rig.node.drive.nonfinite[0] >= 1, 10.0, 'no non-finite command '
+                   'reached the drive', step=lambda: feed(rig, [math.nan, 0.1], 0.001))
         assert rig.node.drive.nonfinite[0] >= 1
+        t_nan = time.monotonic()
         feed(rig, [5.0, -5.0], 0.6)            # keep the drive fed while diagnostics come
-        level, text, values = rig.last_status('tvc_plant: drive')
+        level, text, values = rig.status('tvc_plant: drive', t_nan, step=lambda: feed(
+            rig, [5.0, -5.0], 0.01))
         assert level == b'\x01' and ('saturated' in text or 'non-finite' in text), text
         assert int(values['saturated_commands']) > 0
         assert int(values['nonfinite_commands']) > 0
@@ -534,23 +596,35 @@ def test_a_second_controller_refuses_to_arm_and_is_never_obeyed(ctx):
             Parameter('auto_arm', value=True), Parameter('input.max_sample_age_s', value=1.0)])
         rig.ex.add_node(second)
         t_second = time.monotonic()
-        end = t_second + 1.5
-        k = 0
-        while time.monotonic() < end:            # references for it, the drive's samples
+        sent = []
+
+        def period():                            # references for it, the drive's samples
             command(rig, [0.2, -0.2])
-            if k % 10 == 0:
+            if len(sent) % 10 == 0:
                 rig.reference(0.01)
-            k += 1
+            sent.append(1)
             rig.spin(0.001)
+        end = t_second + 1.5
+        while time.monotonic() < end:
+            period()
+        assert all(cc.state != 'armed' for cc in second.loop.channels)
+        # the drive's word on whom it obeys reaches the second controller through DDS
+        wait_until(lambda: second.loop.drive_commander is not None, 10.0,
+                   'the second controller never heard whom the drive obeys', step=period)
         assert second.loop.drive_commander == rig.controller_token
         assert all(cc.state != 'armed' for cc in second.loop.channels)
         ok, why = second.loop.arm()
         assert not ok and rig.controller_token in why
         # everything the plant applied since the second controller came up (by publication
-        # time: on a loaded machine this executor, serving three nodes, may be a second behind)
+        # time: on a loaded machine this executor, serving three nodes, may be a second
+        # behind): until a load it published after this point has arrived
+        t_fed = time.monotonic()
         feed(rig, [0.2, -0.2], 0.2)
+        wait_until(lambda: rig.loads and rig.loads[-1][0] > t_fed, 10.0,
+                   'no load published since', step=lambda: feed(rig, [0.2, -0.2], 0.01))
         only_the_bound_one(applied(rig, t_second))
-        level, text, values = rig.last_status('tvc_plant: drive')
+        level, text, values = rig.status('tvc_plant: drive', t_second,
+                                         step=lambda: feed(rig, [0.2, -0.2], 0.01))
         assert values['commander'] == rig.controller_token
     finally:
         if second is not None:
@@ -564,16 +638,29 @@ def test_commands_from_another_sender_are_refused_and_named(ctx):
     try:
         feed_until_applied(rig, [0.2, -0.2])
         t0 = time.monotonic()
-        end = t0 + 0.8
-        while time.monotonic() < end:            # both: the bound one and an intruder at 1.5
+
+        def period():                            # both: the bound one and an intruder at 1.5
             command(rig, [0.2, -0.2])
             command(rig, [1.5, -1.5], token=intruder)
             command(rig, [1.5, -1.5], token='')
             rig.spin(0.001)
+        end = t0 + 0.8
+        while time.monotonic() < end:
+            period()
+        # on until the drive has refused a hundred of each, and a load published after that has
+        # arrived (a busy machine serves fewer periods in 0.8 s, and late)
+
+        def refused():
+            return rig.node.drive.stats()['refused_senders']
+        wait_until(lambda: min(refused().get(intruder, 0), refused().get('', 0)) > 100, 10.0,
+                   lambda: f'refused only {refused()}', step=period)
+        t_refused = time.monotonic()
+        wait_until(lambda: rig.loads and rig.loads[-1][0] > t_refused, 10.0,
+                   'no load published since', step=period)
         only_the_bound_one(applied(rig, t0))
-        level, text, values = rig.last_status('tvc_plant: drive')
+        level, text, values = rig.status('tvc_plant: drive', t0, lambda level, text, _:
+                                         intruder in text, step=period)
         assert level == b'\x02' and intruder in text, text
-        refused = rig.node.drive.stats()['refused_senders']
-        assert refused[intruder] > 100 and refused[''] > 100
+        assert refused()[intruder] > 100 and refused()[''] > 100
     finally:
         rig.close()
