@@ -26,6 +26,8 @@ from tvc_canopen_driver.bus import (bus_channel, BusError, free_port, open_netwo
 from tvc_canopen_driver.master import DriveMaster, MasterError
 from tvc_canopen_driver.sim_drive import EDS_PATH, SimulatedDrive
 
+from conftest import wait_until
+
 PERIOD = 2e-3
 _bus_names = iter(range(10**6))
 
@@ -187,13 +189,18 @@ def test_a_silent_master_faults_the_drive_and_an_arming_resets_it(bench):
     for _ in range(6):
         bench.cycle((0.05, 0.05))
     bench.master.next_heartbeat_s = math.inf        # the master's heartbeat stops
-    time.sleep(0.25)
+    # until the drives' consumers notice (their watch thread, late on a busy machine)
+    wait_until(lambda: all(a.sm.state == FAULT for a in bench.drive.axes), 10.0, lambda: (
+        f'the drives did not fault: {[a.sm.state for a in bench.drive.axes]}'))
     bench.master.next_heartbeat_s = 0.0
     s = bench.cycle((0.05, 0.05))
     assert [a.state for a in s.axes] == [FAULT] * 2
     assert [a.torque_nm for a in bench.cycle((0.05, 0.05)).axes] == [0.0, 0.0]
-    codes = {(node, code) for _, node, code, _, _ in bench.master.emcy}
-    assert codes == {(1, 0x8130), (2, 0x8130)}
+
+    def codes():
+        return {(node, code) for _, node, code, _, _ in bench.master.emcy}
+    wait_until(lambda: len(codes()) >= 2, 10.0, lambda: f'EMCY received: {codes()}')
+    assert codes() == {(1, 0x8130), (2, 0x8130)}
     for _ in range(8):                              # no arming: the fault stays
         s = bench.cycle((0.05, 0.05))
     assert [a.state for a in s.axes] == [FAULT] * 2
@@ -208,8 +215,12 @@ def test_a_silent_drive_is_a_fault_of_the_driver(bench):
     bench.cycle()
     for axis in bench.drive.axes:                  # the drive dies: no heartbeat, no TPDO
         axis.node.nmt.stop_heartbeat()
-    time.sleep(0.2)
-    bench.master.heartbeat(time.monotonic())
+
+    def said_silent():                             # the master watches at each heartbeat
+        bench.master.heartbeat(time.monotonic())
+        return any(level == 'ERROR' and 'drive node 1 silent' in text
+                   for level, text in bench.master.events)
+    wait_until(said_silent, 10.0, lambda: f'the master said: {list(bench.master.events)}')
     assert any(level == 'ERROR' and 'drive node 1 silent' in text
                for level, text in bench.master.events)
 

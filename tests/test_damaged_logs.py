@@ -24,6 +24,8 @@ import pytest
 
 from tvc_core.bag import BagError, BagReader, BagWarning, BagWriter
 
+from conftest import recorded_so_far, wait_until
+
 CLI = [sys.executable, '-m', 'tvc_core.cli']
 REPLAY = ('replay', '--rate', '100', '--start-delay', '0')
 
@@ -451,7 +453,9 @@ def test_recorder_killed_with_sigkill(tmp_path):
             except BagError:
                 pass
         assert first, 'the recorder wrote no complete chunk in 15 s'
-        time.sleep(1.5)                                    # a few more chunks, one open
+        # more chunks, one open: until the bag has a later one (a chunk every flush period)
+        wait_until(lambda: recorded_so_far(bag_dir) > first, 30.0,
+                   'the recorder wrote no second chunk', interval_s=0.1)
         os.kill(recorder.pid, signal.SIGKILL)
         assert recorder.wait(timeout=10) == -signal.SIGKILL
     finally:

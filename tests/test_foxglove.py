@@ -25,6 +25,8 @@ from tvc_core.recorded_run import write_run
 from tvc_core.scenarios import scenario
 from tvc_core.sim import simulate
 
+from conftest import wait_until
+
 ROOT = Path(__file__).resolve().parents[1]
 SUBPROTOCOL = 'foxglove.sdk.v1'
 MESSAGE_DATA = 0x01
@@ -38,7 +40,9 @@ def subscribe(ws, channel_id):
 TOPICS_IN_BAG = 7
 
 
-def resume_replay():
+def resume_replay(topics):
+    """Resume the paused replay once the viewer's subscriptions to ``topics`` are in the graph
+    (its DDS match: what is published before it is not seen)."""
     import rclpy
     from std_srvs.srv import Trigger
     ctx = rclpy.Context()
@@ -50,6 +54,10 @@ def resume_replay():
         from rclpy.executors import SingleThreadedExecutor
         executor = SingleThreadedExecutor(context=ctx)
         executor.add_node(node)
+        wait_until(lambda: all(node.count_subscribers(t) for t in topics), 60.0, lambda: (
+            'the viewer subscribes only to '
+            f'{[t for t in topics if node.count_subscribers(t)]} of {topics}'),
+            step=lambda: executor.spin_once(timeout_sec=0.05))
         future = client.call_async(Trigger.Request())
         executor.spin_until_future_complete(future, timeout_sec=10.0)
         assert future.done() and future.result().success
@@ -68,8 +76,9 @@ def test_tvc_view_serves_live_messages_a_foxglove_client_decodes(tmp_path):
     sc = scenario('step')
     write_run(simulate(sc.channels, duration_s=1.0, seed=0, scenario='step'),
               str(tmp_path / 'bag'), sc.channels)
-    recorded = {tuple(decode_joint_state(m.data)[3]) for m in
-                BagReader(tmp_path / 'bag').messages('/tvc/nozzle/joint_states')}
+    samples = [decode_joint_state(m.data) for m in
+               BagReader(tmp_path / 'bag').messages('/tvc/nozzle/joint_states')]
+    recorded = {tuple(sample[3]) for sample in samples}
     port_file = tmp_path / 'port'
     view = tvc('view', '--port', '0', '--port-file', str(port_file), '--max-rate', '0')
     replay = None
@@ -88,13 +97,19 @@ def test_tvc_view_serves_live_messages_a_foxglove_client_decodes(tmp_path):
                          '--disable-keyboard-controls')
             resumed = False
             end = time.monotonic() + 60
-            while replay.poll() is None and time.monotonic() < end or \
-                    time.monotonic() < end and not got:
+            ended = None           # when the replay was seen to end
+            while time.monotonic() < end:
+                if ended is None and replay.poll() is not None:
+                    ended = time.monotonic()
+                # once it has ended, until the bag's last sample is through the viewer (a busy
+                # viewer is behind), or 10 s (it may have been one of those lost)
+                last_in = any(decode_joint_state(payload)[0] == samples[-1][0]
+                              for _, payload in got.get('/tvc/nozzle/joint_states', [])[-1:])
+                if ended is not None and (last_in or time.monotonic() > ended + 10.0):
+                    break
                 try:
                     frame = ws.recv(timeout=0.5)
                 except TimeoutError:
-                    if replay.poll() is not None:
-                        break
                     continue
                 if isinstance(frame, str):
                     op = json.loads(frame)
@@ -104,8 +119,7 @@ def test_tvc_view_serves_live_messages_a_foxglove_client_decodes(tmp_path):
                         channels[c['id']] = c
                         subscribe(ws, c['id'])
                     if not resumed and len(channels) == TOPICS_IN_BAG:
-                        time.sleep(1.0)                 # the last one's DDS match
-                        resume_replay()
+                        resume_replay([c['topic'] for c in channels.values()])
                         resumed = True
                     unknown = re.match(r'Unknown channel ID: (\d+)', op.get('message', ''))
                     if op['op'] == 'status' and unknown:

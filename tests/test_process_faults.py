@@ -23,6 +23,8 @@ from tvc_core.bag import BagReader, joint_state_arrays_many
 from tvc_core.cdr import decode_clock, decode_joint_state
 from tvc_core.recorded_run import CUSTOM_KEY, read_run
 
+from conftest import recorded_so_far, wait_until
+
 
 def tvc_hil(out, *extra):
     return [sys.executable, '-m', 'tvc_core.cli', 'hil', '--scenario', 'robust', '--clock',
@@ -108,6 +110,13 @@ def test_killed_controller_leaves_the_plant_safe_and_a_restart_resumes(tmp_path)
     assert not any(alive(p) for ps in pids.values() for p in ps)
 
 
+def _wait_for_recording(out, proc, messages=1000, timeout_s=60.0):
+    """Until the run's bag holds ``messages`` (the run is under way, whatever the machine)."""
+    wait_until(lambda: proc.poll() is not None or recorded_so_far(out) > messages, timeout_s,
+               lambda: f'{recorded_so_far(out)} messages recorded', interval_s=0.2)
+    assert proc.poll() is None, 'tvc hil ended before the test could stop it'
+
+
 def _wait_for_pids(out, timeout=30.0):
     end = time.monotonic() + timeout
     while time.monotonic() < end:
@@ -125,7 +134,7 @@ def test_sigint_to_tvc_hil_ends_every_process_and_closes_the_bag(tmp_path):
     proc = subprocess.Popen(tvc_hil(out, '--duration', '20'), stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     pids = _wait_for_pids(out)
-    time.sleep(5.0)
+    _wait_for_recording(out, proc)
     proc.send_signal(signal.SIGINT)
     stdout, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 130, stderr[-2000:]
@@ -142,7 +151,7 @@ def test_sigkill_of_tvc_hil_leaves_no_orphan(tmp_path):
     proc = subprocess.Popen(tvc_hil(out, '--duration', '20'), stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
     pids = _wait_for_pids(out)
-    time.sleep(4.0)
+    _wait_for_recording(out, proc)
     proc.kill()
     proc.wait()
     end = time.monotonic() + 20.0

@@ -21,6 +21,8 @@ from tvc_bringup.replay import PlaybackClock
 from tvc_core.bag import BagWriter, LOG_TIME_OFFSET_KEY
 from tvc_core.interface import RELIABLE
 
+from conftest import wait_until
+
 OFFSET_NS = 1_700_000_000 * 10 ** 9      # the wall clock at simulation time 0
 STEPS = 100                              # 1 s of simulation at 100 Hz
 
@@ -55,11 +57,14 @@ def listener():
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
 
-    def spin_while(proc, seconds=60.0):
+    def spin_while(proc, until, seconds=60.0):
+        """Spin while the replay runs, then until ``until()`` (what it sent is all in: a busy
+        machine delivers late) or 10 s."""
         end = time.monotonic() + seconds
         while proc.poll() is None and time.monotonic() < end:
             ex.spin_once(timeout_sec=0.05)
-        for _ in range(20):
+        end = time.monotonic() + 10.0
+        while not until() and time.monotonic() < end:
             ex.spin_once(timeout_sec=0.02)
     yield node, ex, got, spin_while
     ex.shutdown()
@@ -67,15 +72,24 @@ def listener():
     rclpy.shutdown(context=ctx)
 
 
+def matched(node, ex, topics):
+    """Until this listener's subscriptions to ``topics`` have matched a publisher each:
+    discovery on a loaded machine can take seconds, and a volatile topic's messages sent
+    before it are not delivered."""
+    def unmatched():
+        return [t for t in topics if not any(
+            s.get_publisher_count() for s in node.subscriptions if s.topic_name == t)]
+    wait_until(lambda: not unmatched(), 30.0, lambda: f'no publisher matched on {unmatched()}',
+               step=lambda: ex.spin_once(timeout_sec=0.05))
+
+
 def resume_once_found(node, ex, topics):
-    """Resume a replay started paused (-p) once this listener has found its publishers of
-    ``topics``: discovery on a loaded machine can take seconds, and a volatile topic's
-    messages sent before it are not delivered."""
+    """Resume a replay started paused (-p) once this listener has matched its publishers of
+    ``topics``."""
     resume = node.create_client(Trigger, '/tvc_replay/resume')
     assert resume.wait_for_service(timeout_sec=30.0)
-    end = time.monotonic() + 30
-    while any(node.count_publishers(t) == 0 for t in topics) and time.monotonic() < end:
-        ex.spin_once(timeout_sec=0.05)
+    matched(node, ex, topics)
+    # the publisher's side of the match, which this process cannot see: a second more
     for _ in range(20):
         ex.spin_once(timeout_sec=0.05)
     ex.spin_until_future_complete(resume.call_async(Trigger.Request()), timeout_sec=5.0)
@@ -91,7 +105,7 @@ def test_clock_is_the_playback_clock_alone_and_only_moves_forward(bag, listener)
     node, ex, got, spin_while = listener
     proc = replay(str(bag), '--clock', '100', '--start-delay', '0', '-p')
     resume_once_found(node, ex, ['/clock', '/chatter'])
-    spin_while(proc)
+    spin_while(proc, lambda: len(got['/chatter']) >= STEPS)
     out, err = proc.communicate()
     assert proc.returncode == 0, err
     assert 'replayed 100 messages' in out and '/clock: not replayed' in err
@@ -116,17 +130,21 @@ def test_start_paused_steps_and_resumes_through_the_player_services(bag, listene
         ex.spin_until_future_complete(future, timeout_sec=5.0)
         return future.result()
     assert call('is_paused').success is True
+    matched(node, ex, ['/chatter'])
     time.sleep(1.5)                                        # past the start delay: still paused
     for _ in range(20):
         ex.spin_once(timeout_sec=0.05)
     assert got['/chatter'] == []
     for _ in range(3):
         assert call('play_next').success
+    # the three, then a second more for any that should not come
+    wait_until(lambda: len(got['/chatter']) >= 3, 10.0, lambda: f'got {got["/chatter"]}',
+               step=lambda: ex.spin_once(timeout_sec=0.05))
     for _ in range(20):
         ex.spin_once(timeout_sec=0.05)
     assert got['/chatter'] == ['0', '1', '2']
     assert call('resume').success and call('is_paused').success is False
-    spin_while(proc)
+    spin_while(proc, lambda: len(got['/chatter']) >= STEPS)
     assert proc.wait() == 0
     assert got['/chatter'] == [str(k) for k in range(STEPS)]
 
@@ -141,7 +159,7 @@ def test_remap_exclude_start_offset_and_qos_overrides(bag, listener, tmp_path):
                   '--start-delay', '0', '-p')
     resume_once_found(node, ex, ['/other'])
     assert node.count_publishers('/chatter') == 0
-    spin_while(proc)
+    spin_while(proc, lambda: len(got['/other']) >= STEPS - 50)
     out, err = proc.communicate()
     assert proc.returncode == 0, err
     assert got['/chatter'] == [] and got['/clock'] == []

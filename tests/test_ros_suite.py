@@ -22,6 +22,8 @@ from tvc_core.recorded_run import read_run
 from tvc_core.scenarios import scenario
 from tvc_core.sim import simulate
 
+from conftest import recorded_so_far, wait_until
+
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = {'tvc_plant_node': 'plant_node', 'tvc_controller_node': 'controller_node',
             'tvc_autopilot_node': 'autopilot_node', 'tvc_bringup': 'recorder',
@@ -207,7 +209,11 @@ def test_replay_into_a_fresh_controller_reproduces_the_commands(lockstep, tmp_pa
         proc = tvc('replay', str(out), '--rate', '1', '--start-delay', '2', '--topics',
                    '/tvc/reference', '/tvc/motor/joint_states', '/tvc/nozzle/joint_states')
         assert proc.returncode == 0, proc.stderr[-2000:]
-        time.sleep(1.0)
+        # until the recorder has every answer on disk (it finishes a chunk every 0.5 s): a busy
+        # controller may still be answering the last samples when the replay ends
+        wait_until(lambda: recorded_so_far(tmp_path / 'replay') >= 20001, 120.0, lambda:
+                   f'{recorded_so_far(tmp_path / "replay")} of 20001 commands recorded',
+                   interval_s=0.5)
     finally:
         b.stop_all()
     new = joint_state_arrays_many(BagReader(str(tmp_path / 'replay')),

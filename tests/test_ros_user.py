@@ -6,6 +6,8 @@ from rclpy.parameter import Parameter
 
 from tvc_ros.params import ChannelConfig, declare, ParameterSet
 
+from conftest import wait_until
+
 
 def test_an_integer_given_for_a_floating_point_parameter_is_taken_as_that_number():
     """`-p duration_s:=20` or the launch argument `duration_s:=20`: rclpy would refuse an
@@ -153,7 +155,6 @@ def test_a_renamed_node_in_a_namespace_renames_only_itself_not_its_polling_helpe
     """`-r __node:=` (launch's `name=`) and `-r __ns:=` move the node; its hidden polling node
     ignores the process's arguments (the graph held two /tvc_plant nodes) and resolves topics
     through its owner, so a polled subscription lands in the owner's namespace and remaps."""
-    import time
     from sensor_msgs.msg import JointState
     from tvc_ros.node import TvcNode
     from tvc_ros.polling import Poller
@@ -166,7 +167,10 @@ def test_a_renamed_node_in_a_namespace_renames_only_itself_not_its_polling_helpe
         poller = Poller(node)
         sub = poller.subscribe(JointState, 'tvc/a', topic_qos('/tvc/motor/joint_states'))
         assert sub.topic == '/lab/tvc/b'
-        time.sleep(0.5)
+        # the graph, once it holds both (discovery, even in one process, takes its time)
+        wait_until(lambda: {('left_plant', '/lab'), ('_left_plant_poll', '/lab')} <= set(
+            node.get_node_names_and_namespaces()), 30.0, lambda: (
+            f'the graph: {node.get_node_names_and_namespaces()}'))
         names = node.get_node_names_and_namespaces()
         assert ('left_plant', '/lab') in names and ('_left_plant_poll', '/lab') in names
         assert not [n for n in names if n[0] == 'tvc_plant']

@@ -72,12 +72,24 @@ ros_environment()
 rclpy.init()
 node = rclpy.create_node('burst_reader')
 received = []
-node.create_subscription(String, {TOPIC!r}, lambda m: received.append(1), QoSProfile(
+
+
+def on_sample(_):
+    received.append(1)
+    if len(received) == {BURST}:
+        print('all', flush=True)
+
+
+sub = node.create_subscription(String, {TOPIC!r}, on_sample, QoSProfile(
     depth={BURST}, reliability=ReliabilityPolicy.RELIABLE))
 stop = []
 signal.signal(signal.SIGINT, lambda *_: stop.append(1))
+matched = False
 while not stop:
     rclpy.spin_once(node, timeout_sec=0.05)
+    if not matched and sub.get_publisher_count():
+        matched = True
+        print('matched', flush=True)
 print(len(received), flush=True)
 '''
 
@@ -93,7 +105,9 @@ def _start(code: str) -> subprocess.Popen:
     return proc
 
 
-def _wait_line(proc: subprocess.Popen, want: str, timeout_s: float) -> None:
+def _line(proc: subprocess.Popen, want: str, timeout_s: float) -> bool:
+    """Whether the process printed the line ``want`` within ``timeout_s`` (the lines before
+    it are passed over)."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         try:
@@ -101,10 +115,16 @@ def _wait_line(proc: subprocess.Popen, want: str, timeout_s: float) -> None:
         except queue.Empty:
             break
         if line.strip() == want:
-            return
+            return True
+    return False
+
+
+def _wait_line(proc: subprocess.Popen, want: str, timeout_s: float) -> None:
+    if _line(proc, want, timeout_s):
+        return
     proc.kill()
     proc.wait()
-    raise AssertionError(f'no {want!r} from the publisher in {timeout_s:g} s: '
+    raise AssertionError(f'no {want!r} from the process in {timeout_s:g} s: '
                          f'{proc.stderr.read()[-2000:]}')
 
 
@@ -117,7 +137,7 @@ def _stopping_publisher_with_frozen_reader(resume: bool):
     publisher = _start(PUBLISHER)
     try:
         _wait_line(publisher, 'matched', 60.0)
-        time.sleep(0.5)                     # the reader's side of the match, too
+        _wait_line(reader, 'matched', 60.0)     # the reader's side of the match, too
         reader.send_signal(signal.SIGSTOP)
         publisher.send_signal(signal.SIGUSR1)
         _wait_line(publisher, 'sent', 30.0)
@@ -133,10 +153,15 @@ def _stopping_publisher_with_frozen_reader(resume: bool):
         publisher.wait(timeout=30.0)
         took_s = time.monotonic() - t_stop
         reader.send_signal(signal.SIGCONT)
-        time.sleep(1.0)                     # whatever is still on its way
+        # whatever is still on its way: until the whole burst is in, where the publisher waited
+        # for it (a busy reader may take its time); a second where it did not
+        _line(reader, 'all', 30.0 if resume else 1.0)
         reader.send_signal(signal.SIGINT)
         reader.wait(timeout=30.0)
-        return int(reader.lines.get(timeout=10.0)), took_s, publisher.stderr.read()
+        count = reader.lines.get(timeout=10.0)
+        while not count.strip().isdigit():      # 'all', if it came after the second
+            count = reader.lines.get(timeout=10.0)
+        return int(count), took_s, publisher.stderr.read()
     finally:
         for proc in (reader, publisher):
             if proc.poll() is None:
