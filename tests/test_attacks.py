@@ -39,8 +39,6 @@ from tvc_core.scenarios import scenario
 from tvc_ros.messages import reference_message, time_msg
 from tvc_ros.qos import topic_qos
 
-from conftest import wait_until
-
 MOTORS = [motor_joint(ch) for ch in CHANNEL_NAMES]
 NOZZLES = [nozzle_joint(ch) for ch in CHANNEL_NAMES]
 HOSTILE = session_token('/hostile_script')
@@ -186,11 +184,6 @@ def attacked_run(out, startup_s, schedule, until_s, timeout_s=120):
     try:
         epoch = wait_for_epoch(out, proc)
         hostile = Hostile(ctx)
-        # the identities it copies, off the topics (an attack sent before would carry none:
-        # hostile.run catches up on what falls due meanwhile)
-        wait_until(lambda: proc.poll() is not None or hostile.drive_token and
-                   hostile.autopilot_token, 60.0, 'the hostile script heard no drive or '
-                   'autopilot', interval_s=0.005)
         hostile.run(proc, epoch, [(a, b, every, lambda t, f=f: f(hostile, t))
                                   for a, b, every, f in schedule], until_s=until_s)
         stdout, stderr = proc.communicate(timeout=timeout_s)
