@@ -334,8 +334,8 @@ def campaign(runs: int, scaling_runs: int, repeats: int) -> dict:
     LocalCluster on 127.0.0.1)."""
     import dataclasses
     import shutil
-    from tvc_core.campaign import _one_blas_thread, draw, load_spec, run_campaign
-    from tvc_core.kernel import simulate_compiled
+    from tvc_campaign.campaign import _one_blas_thread, draw, load_spec, run_campaign
+    from tvc_campaign.kernel import simulate_compiled
     from tvc_core.params import apply_overrides, PLANT_SECTIONS
     from tvc_core.scenarios import scenario
     from tvc_core.sim import simulate
@@ -391,7 +391,7 @@ def campaign(runs: int, scaling_runs: int, repeats: int) -> dict:
                              progress=False, figures=False)
             scaling[f'local_{workers}'] = s['campaign']['runs_per_s']
         from distributed import Client, LocalCluster
-        from tvc_core.kernel import warm_up
+        from tvc_campaign.kernel import warm_up
         for workers in (1, 2):
             with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                               host='127.0.0.1', dashboard_address='127.0.0.1:0',

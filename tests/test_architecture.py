@@ -2,7 +2,8 @@
 
 Every import in every package's modules is read from the source (top-level and inside
 functions alike: a cycle closed by a deferred import is still a cycle) and checked against the
-layering: tvc_core (ROS-free) <- tvc_ros <- the node packages <- tvc_bringup.
+layering: tvc_core (ROS-free) <- tvc_ros <- the node packages <- tvc_bringup, and tvc_core <-
+tvc_campaign (ROS-free too; nothing imports it: ``tvc campaign`` finds it as an entry point).
 """
 
 import ast
@@ -14,7 +15,8 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = sorted(p.parent.name for p in ROOT.glob('tvc_*/tvc_*/__init__.py'))
 # a package may import only the packages of the layers below it: the bring-up, which starts
 # the nodes, sits above them
-LAYER = {'tvc_core': 0, 'tvc_ros': 1, 'tvc_bringup': 3}
+LAYER = {'tvc_core': 0, 'tvc_ros': 1, 'tvc_campaign': 1, 'tvc_bringup': 3}
+ROS_FREE = ('tvc_core', 'tvc_campaign')
 # (ament_index_python, a file search for installed message definitions, may be used by
 # bag/definitions.py)
 ROS = ('rclpy', 'rosidl', 'rcl_interfaces', 'std_msgs', 'sensor_msgs', 'trajectory_msgs',
@@ -76,7 +78,7 @@ GRAPH = {name: imports(name, path, MODULES) for name, path in MODULES.items()}
 
 def test_the_packages_are_found():
     assert {'tvc_core', 'tvc_ros', 'tvc_plant_node', 'tvc_controller_node',
-            'tvc_autopilot_node', 'tvc_bringup'} <= set(PACKAGES)
+            'tvc_autopilot_node', 'tvc_bringup', 'tvc_campaign'} <= set(PACKAGES)
     assert len(MODULES) > 30
 
 
@@ -99,8 +101,8 @@ def test_no_import_cycle_inside_the_packages():
             visit(name)
 
 
-@pytest.mark.parametrize('name', sorted(n for n in MODULES if n.startswith('tvc_core')))
-def test_the_core_never_imports_ros(name):
+@pytest.mark.parametrize('name', sorted(n for n in MODULES if n.split('.')[0] in ROS_FREE))
+def test_the_core_and_the_campaigns_never_import_ros(name):
     ros = sorted(set(external_imports(MODULES[name])) & set(ROS))
     assert not ros, f'{name} imports {ros}'
 

@@ -13,8 +13,8 @@ import pyarrow.parquet as pq
 import pytest
 import yaml
 
-from tvc_core import campaign
-from tvc_core.campaign import draw, load_spec, parse_spec, run_campaign
+from tvc_campaign import campaign
+from tvc_campaign.campaign import draw, load_spec, parse_spec, run_campaign
 from tvc_core.cli import main
 from tvc_core.params import ParameterError
 

@@ -184,8 +184,8 @@ def test_stale_reference_is_replaced_by_a_hold():
 
 
 def test_channels_in_parallel_processes_give_the_same_run_to_the_bit():
-    from tvc_core.sim import _can_fork
-    assert _can_fork(), 'the test process has other threads: the run would not fork'
+    from tvc_core.sim import can_fork
+    assert can_fork(), 'the test process has other threads: the run would not fork'
     sc = scenario('robust')
     one = simulate(sc.channels, duration_s=1.0, seed=3)
     two = simulate(sc.channels, duration_s=1.0, seed=3, jobs=2)

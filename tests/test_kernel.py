@@ -1,4 +1,4 @@
-"""The compiled loop (tvc_core.kernel) against the scalar one the nodes run: the same
+"""The compiled loop (tvc_campaign.kernel) against the scalar one the nodes run: the same
 trajectories on the three scenarios and on dispersed plants, and the scalar loop wherever the
 kernel does not follow (an unknown plant parameter, a sensor fault, the literal law)."""
 
@@ -9,11 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tvc_core import kernel
-from tvc_core.campaign import draw, load_spec
+from tvc_campaign import kernel
+from tvc_campaign.campaign import draw, load_spec
+from tvc_campaign.kernel import simulate_compiled
 from tvc_core.params import apply_overrides, apply_overrides_file, PLANT_SECTIONS
 from tvc_core.scenarios import scenario
-from tvc_core.kernel import simulate_compiled
 from tvc_core.sim import simulate
 
 ROOT = Path(__file__).resolve().parents[1]

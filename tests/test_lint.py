@@ -6,9 +6,9 @@ import sys
 
 ROOT = Path(__file__).resolve().parents[1]
 TARGETS = ['tvc_core', 'tvc_ros', 'tvc_plant_node', 'tvc_controller_node', 'tvc_autopilot_node',
-           'tvc_bringup', 'tvc_canopen_driver', 'scripts/bench.py', 'scripts/results_table.py',
-           'scripts/mutation.py', 'scripts/mutation_survivors.py', 'scripts/named_mutants.py',
-           'tests']
+           'tvc_bringup', 'tvc_canopen_driver', 'tvc_campaign', 'scripts/bench.py',
+           'scripts/results_table.py', 'scripts/mutation.py', 'scripts/mutation_survivors.py',
+           'scripts/named_mutants.py', 'tests']
 
 
 def test_flake8_is_clean():

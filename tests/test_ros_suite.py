@@ -66,6 +66,7 @@ def test_colcon_workspace_has_the_ros2_run_layout(tmp_path):
     install = base / 'install'
     for pkg, exe in PACKAGES.items():
         assert (install / pkg / 'lib' / pkg / exe).is_file(), (pkg, exe)
+    for pkg in (*PACKAGES, 'tvc_ros', 'tvc_campaign'):
         assert (install / pkg / 'share' / pkg / 'package.xml').is_file()
         assert (install / pkg / 'share' / 'ament_index' / 'resource_index' / 'packages'
                 / pkg).is_file()

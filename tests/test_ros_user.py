@@ -103,7 +103,7 @@ NOT_IMPORTED = {
                     'rcl_interfaces'},           # the suite's types, imported by name
 }
 PACKAGES = ('tvc_core', 'tvc_ros', 'tvc_plant_node', 'tvc_controller_node',
-            'tvc_autopilot_node', 'tvc_canopen_driver', 'tvc_bringup')
+            'tvc_autopilot_node', 'tvc_canopen_driver', 'tvc_bringup', 'tvc_campaign')
 
 
 def _imports(package_dir):

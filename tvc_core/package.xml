@@ -12,13 +12,6 @@
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-mcap-pip</exec_depend>
   <exec_depend>python3-mcap-ros2-support-pip</exec_depend>
-  <!-- tvc campaign: truncated normals, the compiled loop, the result table, Dask, progress -->
-  <exec_depend>python3-scipy</exec_depend>
-  <exec_depend>python3-numba-pip</exec_depend>
-  <exec_depend>python3-pyarrow-pip</exec_depend>
-  <exec_depend>python3-dask-distributed-pip</exec_depend>
-  <exec_depend>python3-tqdm-pip</exec_depend>
-  <exec_depend>python3-threadpoolctl-pip</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
 
   <test_depend>python3-pytest</test_depend>

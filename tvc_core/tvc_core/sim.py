@@ -32,7 +32,7 @@ from .sensors import ChannelSensors, sensor_seeds
 from .supervision import SupervisedController
 
 __all__ = ['ChannelRun', 'SimResult', 'simulate', 'SimulatedChannel', 'decimation', 'period_ns',
-           'HISTORY_COLUMNS']
+           'HISTORY_COLUMNS', 'can_fork']
 
 
 def period_ns(period_s: float) -> int:
@@ -221,7 +221,7 @@ def simulate(configs: dict[str, ChannelConfig], *, controller: str = 'smc',
         Another form of the loop: ``stepper(setups, n, T, ap_every, record_adaptive)``
         returns the results of the channels it stepped and ``{channel: engine}``; the
         channels it leaves ('scalar') run the loop of this module. None: this module's loop
-        for all (what the nodes run). :func:`tvc_core.kernel.simulate_compiled` passes the
+        for all (what the nodes run). :func:`tvc_campaign.kernel.simulate_compiled` passes the
         compiled loop here; ``meta['engine']`` says which loop ran each channel.
     controller : str
         One of :data:`tvc_core.controllers.CONTROLLER_KINDS`.
@@ -292,7 +292,7 @@ def simulate(configs: dict[str, ChannelConfig], *, controller: str = 'smc',
             results.append(_run_channels(scalar, n, T, ap_every, record_adaptive))
     else:
         groups = [channel_setups[i::jobs] for i in range(min(jobs, len(names)))]
-        if len(groups) > 1 and not _can_fork():
+        if len(groups) > 1 and not can_fork():
             groups = [channel_setups]
         results = _run_groups(groups, n, T, ap_every, record_adaptive)
         engines = {name: 'scalar' for name in names}
@@ -351,7 +351,7 @@ def simulate(configs: dict[str, ChannelConfig], *, controller: str = 'smc',
                            'engine': engines})
 
 
-def _can_fork() -> bool:
+def can_fork() -> bool:
     """Whether a fork now is safe: a platform with fork and no other Python thread alive
     (a forked child keeps only the calling thread; locks held by others would stay held)."""
     import multiprocessing

@@ -36,13 +36,13 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
-from .controllers import INTERNAL_NAMES, PidController, SlidingModeController
-from .model import ChannelPlant
-from .params import ChannelConfig
-from .reference import ReferenceTracker
-from .sensors import ChannelSensors
-from .sim import HISTORY_COLUMNS, period_ns, SimResult, simulate, SimulatedChannel
-from .supervision import DISARMED, SensorSupervisor
+from tvc_core.controllers import INTERNAL_NAMES, PidController, SlidingModeController
+from tvc_core.model import ChannelPlant
+from tvc_core.params import ChannelConfig
+from tvc_core.reference import ReferenceTracker
+from tvc_core.sensors import ChannelSensors
+from tvc_core.sim import HISTORY_COLUMNS, period_ns, SimResult, simulate, SimulatedChannel
+from tvc_core.supervision import DISARMED, SensorSupervisor
 
 __all__ = ['KERNEL_FIELDS', 'run_channels_compiled', 'simulate_compiled', 'unsupported',
            'warm_up']
@@ -691,7 +691,7 @@ def _loop(n, step_ns, x0, phi, gam, p, s, noise, lw, centres, refs, rows, intern
 def warm_up() -> None:
     """Compile the kernel (or load it from numba's cache) now, on a few samples of both laws,
     so that forked workers inherit it instead of compiling it each."""
-    from .scenarios import scenario
+    from tvc_core.scenarios import scenario
     sc = scenario('step')
     for kind in ('smc', 'pid'):
         simulate_compiled(sc.channels, controller=kind, duration_s=0.005)

@@ -28,7 +28,7 @@ Reproducible run by run: each drawn value comes from a generator seeded with
 ``SeedSequence(seed, spawn_key=(run, crc32(key)))`` -- the campaign seed, the run index and the
 parameter's name alone -- so a run's plant is the same whatever the workers, their number, the
 engine, or the other dispersions of the spec; the sensor noise of run i is seeded the same
-way. Every run is ``simulate()`` on the compiled loop (:mod:`tvc_core.kernel`, the same bits as
+way. Every run is ``simulate()`` on the compiled loop (:mod:`tvc_campaign.kernel`, the same bits as
 ``tvc sim``), and its row carries the ``tvc sim ... --plant-params FILE`` command, with FILE
 written beside the results, that prints the same metrics.
 """
@@ -48,12 +48,12 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .controllers import CONTROLLER_KINDS
-from .errors import UserError
-from .options import SEED_MAX
-from .params import (apply_overrides, ChannelConfig, check_value, CHANNEL_NAMES,
-                     ParameterError, PLANT_SECTIONS, read_yaml)
-from .scenarios import SCENARIOS
+from tvc_core.controllers import CONTROLLER_KINDS
+from tvc_core.errors import UserError
+from tvc_core.options import SEED_MAX
+from tvc_core.params import (apply_overrides, ChannelConfig, check_value, CHANNEL_NAMES,
+                             ParameterError, PLANT_SECTIONS, read_yaml)
+from tvc_core.scenarios import SCENARIOS
 
 __all__ = ['CampaignSpec', 'Dispersion', 'DISTRIBUTIONS', 'HEADLINE_METRICS', 'load_spec',
            'parse_spec', 'draw', 'run_one', 'run_batch', 'run_campaign', 'summarize',
@@ -210,8 +210,8 @@ def parse_spec(data: Any, source: str = '') -> CampaignSpec:
         raise ParameterError(f'plant (run 0): {exc}') from None
     # and what only a set-up checks (a sensor rate that does not divide the loop's): the
     # first sample of run 0 of each controller, before anything is written
-    from .scenarios import scenario as scenario_of
-    from .sim import simulate
+    from tvc_core.scenarios import scenario as scenario_of
+    from tvc_core.sim import simulate
     for controller in spec.controllers:
         try:
             simulate(nominal, plant_configs=plants, controller=controller, duration_s=1e-3,
@@ -230,7 +230,7 @@ def _integer(key: str, value: Any, low: int, high: int) -> int:
 
 @lru_cache(maxsize=8)
 def _scenario_channels(name: str, sensors: str) -> dict:
-    from .scenarios import scenario
+    from tvc_core.scenarios import scenario
     return scenario(name, sensors).channels
 
 
@@ -414,7 +414,7 @@ def _nominal(spec: CampaignSpec) -> dict:
 # ---- one run ----------------------------------------------------------------------------------
 
 def _duration(spec: CampaignSpec) -> float:
-    from .scenarios import scenario
+    from tvc_core.scenarios import scenario
     return scenario(spec.scenario).duration_s if spec.duration_s is None else spec.duration_s
 
 
@@ -442,9 +442,9 @@ def run_one(spec: CampaignSpec, run: int, controller: str, engine: str = 'compil
     (per channel, the largest |error| of every :data:`ENVELOPE_WINDOW` samples, in deg).
     """
     from .kernel import simulate_compiled
-    from .report import report_object
-    from .scenarios import scenario
-    from .sim import simulate
+    from tvc_core.report import report_object
+    from tvc_core.scenarios import scenario
+    from tvc_core.sim import simulate
     overrides, noise_seed = draw(spec, run)
     nominal = _nominal(spec)
     plants = apply_overrides(overrides, nominal, PLANT_SECTIONS)
@@ -502,16 +502,19 @@ def run_batch(spec: CampaignSpec, runs: list[int], engine: str = 'compiled') -> 
 
 
 def code_fingerprint() -> str:
-    """What a run's result depends on besides its inputs: tvc_core's source and the versions
-    of the numerical libraries. Every Dask worker must have the same for the same bits."""
+    """What a run's result depends on besides its inputs: the source of tvc_core (the loop)
+    and of this package (the kernel, the draws) and the versions of the numerical libraries.
+    Every Dask worker must have the same for the same bits."""
     import numba
     import scipy
+    import tvc_core
     h = hashlib.sha256()
-    here = os.path.dirname(os.path.abspath(__file__))
-    for name in sorted(os.listdir(here)):
-        if name.endswith('.py'):
-            with open(os.path.join(here, name), 'rb') as f:
-                h.update(name.encode() + b'\0' + f.read())
+    for package in (tvc_core.__file__, __file__):
+        here = os.path.dirname(os.path.abspath(package))
+        for name in sorted(os.listdir(here)):
+            if name.endswith('.py'):
+                with open(os.path.join(here, name), 'rb') as f:
+                    h.update(name.encode() + b'\0' + f.read())
     h.update(f'numpy {np.__version__} scipy {scipy.__version__} numba {numba.__version__}'
              .encode())
     return h.hexdigest()[:16]
@@ -606,8 +609,8 @@ def _local_pool(jobs: int):
     """``jobs`` worker processes, forked when that is safe (they inherit the compiled kernel),
     else spawned."""
     import multiprocessing
-    from .sim import _can_fork
-    ctx = multiprocessing.get_context('fork' if _can_fork() else 'spawn')
+    from tvc_core.sim import can_fork
+    ctx = multiprocessing.get_context('fork' if can_fork() else 'spawn')
     return ctx.Pool(jobs, initializer=_one_blas_thread)
 
 
@@ -628,8 +631,8 @@ def _dask_client(address: str):
         client.close()
         worker, fp = next(iter(other.items()))
         raise UserError(f'--scheduler {address}: worker {worker} runs other code (fingerprint '
-                        f'{fp}, here {mine}): install the same tvc_core, numpy, scipy and numba '
-                        'on every worker')
+                        f'{fp}, here {mine}): install the same tvc_core, tvc_campaign, numpy, '
+                        'scipy and numba on every worker')
     return client
 
 
@@ -731,7 +734,7 @@ def _finish(store: _Store, spec: CampaignSpec, table, envelopes: dict, summary: 
                         window_s=ENVELOPE_WINDOW * 1e-3, **envelopes)
     pq.write_table(table, os.path.join(store.out, 'runs.parquet'))
     if figures:
-        from .plots import save_campaign_figures
+        from .figures import save_campaign_figures
         summary['files']['figures'] = save_campaign_figures(
             table.to_pylist(), envelopes, spec, os.path.join(store.out, 'figures'),
             metrics=HEADLINE_METRICS, window_s=ENVELOPE_WINDOW * 1e-3)
