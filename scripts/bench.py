@@ -334,12 +334,14 @@ def campaign(runs: int, scaling_runs: int, repeats: int) -> dict:
     LocalCluster on 127.0.0.1)."""
     import dataclasses
     import shutil
-    from tvc_campaign.campaign import _one_blas_thread, draw, load_spec, run_campaign
+    from tvc_campaign.campaign import run_campaign
+    from tvc_campaign.runs import one_blas_thread
+    from tvc_campaign.spec import draw, load_spec
     from tvc_campaign.kernel import simulate_compiled
     from tvc_core.params import apply_overrides, PLANT_SECTIONS
     from tvc_core.scenarios import scenario
     from tvc_core.sim import simulate
-    _one_blas_thread()
+    one_blas_thread()
     spec_path = os.path.join(os.path.dirname(__file__), '..', 'campaigns',
                              'robust-dispersion.yaml')
     spec = dataclasses.replace(load_spec(spec_path), controllers=('smc',))

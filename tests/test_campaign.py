@@ -14,7 +14,8 @@ import pytest
 import yaml
 
 from tvc_campaign import campaign
-from tvc_campaign.campaign import draw, load_spec, parse_spec, run_campaign
+from tvc_campaign.campaign import run_campaign
+from tvc_campaign.spec import draw, load_spec, parse_spec
 from tvc_core.cli import main
 from tvc_core.params import ParameterError
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from tvc_campaign import kernel
-from tvc_campaign.campaign import draw, load_spec
+from tvc_campaign.spec import draw, load_spec
 from tvc_campaign.kernel import simulate_compiled
 from tvc_core.params import apply_overrides, apply_overrides_file, PLANT_SECTIONS
 from tvc_core.scenarios import scenario

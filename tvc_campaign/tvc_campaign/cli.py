@@ -45,7 +45,9 @@ def verb_campaign(subparsers) -> None:
 
 def _run_campaign(args) -> int:
     import dataclasses
-    from .campaign import load_spec, print_summary, run_campaign
+    from .campaign import run_campaign
+    from .spec import load_spec
+    from .summary import print_summary
     spec = load_spec(args.spec, args.params)
     spec = dataclasses.replace(spec, runs=args.runs or spec.runs,
                                seed=spec.seed if args.seed is None else args.seed)
