@@ -12,7 +12,8 @@ import pytest
 from tvc_campaign import kernel
 from tvc_campaign.spec import draw, load_spec
 from tvc_campaign.kernel import simulate_compiled
-from tvc_core.params import apply_overrides, apply_overrides_file, PLANT_SECTIONS
+from tvc_core.params import (apply_overrides, apply_overrides_file, ChannelConfig,
+                             PLANT_SECTIONS)
 from tvc_core.scenarios import scenario
 from tvc_core.sim import simulate
 
@@ -97,6 +98,50 @@ def test_a_parameter_the_kernel_does_not_know_runs_the_scalar_loop(monkeypatch):
     assert_same(simulate(sc.channels, plant_configs=stiff, duration_s=0.3), run)
     assert set(simulate_compiled(sc.channels, duration_s=0.3).meta['engine'].values()) == \
         {'compiled'}
+
+
+def _another_value(f: dataclasses.Field, value):
+    """A value of field ``f`` other than ``value`` (in range or not: unsupported() compares)."""
+    choices = f.metadata.get('choices')
+    if choices:
+        return next(c for c in choices if c != value)
+    if isinstance(value, bool):
+        return not value
+    if isinstance(value, (int, float)):
+        return value + 1 if math.isfinite(value) else 0.0
+    return f'{value}-other'
+
+
+def test_every_section_and_parameter_is_compiled_or_refused():
+    """The kernel judges every section of ChannelConfig (KERNEL_FIELDS names each: a section
+    added later fails here until it is handled), and every parameter of each is either one it
+    compiles (listed) or, at a value other than its default, one unsupported() refuses by name."""
+    sections = {f.name: f for f in dataclasses.fields(ChannelConfig)}
+    assert sorted(kernel.KERNEL_FIELDS) == sorted(sections)
+    base = ChannelConfig()
+    for section, known in kernel.KERNEL_FIELDS.items():
+        value = getattr(base, section)
+        fields = {f.name: f for f in dataclasses.fields(value)}
+        assert set(known) <= set(fields), (section, set(known) - set(fields))
+        for name, f in fields.items():
+            changed = dataclasses.replace(base, **{section: dataclasses.replace(
+                value, **{name: _another_value(f, getattr(value, name))})})
+            assert kernel.unsupported(changed) == ([] if name in known
+                                                   else [f'{section}.{name}']), (section, name)
+
+
+def test_a_section_the_kernel_does_not_know_is_refused(monkeypatch):
+    """A section of ChannelConfig that KERNEL_FIELDS does not name: each of its parameters away
+    from its default hands the channel to the scalar loop."""
+    known = dict(kernel.KERNEL_FIELDS)
+    del known['disturbance']
+    monkeypatch.setattr(kernel, 'KERNEL_FIELDS', known)
+    sc = scenario('robust')
+    assert kernel.unsupported(ChannelConfig()) == []
+    assert kernel.unsupported(sc.channels['pitch']) == [
+        'disturbance.amplitude_nm', 'disturbance.start_s', 'disturbance.end_s']
+    run = simulate_compiled(sc.channels, duration_s=0.3)
+    assert run.meta['engine'] == {'pitch': 'scalar', 'yaw': 'scalar'}
 
 
 def test_the_real_emas_effects_run_the_scalar_loop():

@@ -4,9 +4,10 @@
 Python (:func:`run_channels_compiled` is the ``stepper`` it passes). The set-up
 is the scalar one -- the very :class:`~tvc_core.sim.SimulatedChannel`,
 :class:`~tvc_core.supervision.SupervisedController` and :class:`~tvc_core.reference.Profile`
-objects ``simulate()`` builds -- and this module reads every constant from them (the plant's
-matrix exponentials, the sensors' resolution and noise stream, the laws' gains and derived
-coefficients, the references the tracker produces), so only the stepping is written twice. It
+objects ``simulate()`` builds -- and each of those classes hands this module its constants
+through its ``kernel_constants()`` (the plant's also its matrix exponentials,
+``transition_matrices()``; the sensors their noise stream, ``upcoming_noise()``; the tracker the
+references it produces), so only the stepping is written twice. It
 mirrors, line by line and in the same order of floating-point operations, ``ChannelPlant.step``
 (exact steps, halving around a change of region, the hard stop), ``ChannelSensors.sample``,
 ``SimulatedChannel.advance`` (delay line, disturbance), ``SensorSupervisor.check``,
@@ -17,10 +18,10 @@ scenarios and on dispersed plants.
 
 What it does not implement, it hands back: a channel runs the scalar loop instead when
 
-* its parameters set anything the kernel does not know (:data:`KERNEL_FIELDS`: a parameter
-  added to ``params.py`` after this kernel -- a new plant effect -- at a value other than its
-  default), or its plant, sensors or law are not exactly the classes mirrored here
-  (``smc-literal``, a subclass);
+* its parameters set anything the kernel does not know (:func:`unsupported`: a parameter or a
+  section of ``ChannelConfig`` that :data:`KERNEL_FIELDS` does not list -- one added after this
+  kernel, a new plant effect -- at a value other than its default), or its plant, sensors or law
+  are not exactly the classes mirrored here (``smc-literal``, a subclass);
 * something happens the kernel does not follow: a sensor fault (the supervisor's safe
   state), a non-finite torque or state (divergence). The kernel stops at once and the
   channel is run again, from the start, by the scalar loop.
@@ -28,29 +29,33 @@ What it does not implement, it hands back: a channel runs the scalar loop instea
 
 from __future__ import annotations
 
+import collections
 import copy
 import dataclasses
 import math
-from typing import NamedTuple
+import typing
 
 import numba
 import numpy as np
 
-from tvc_core.controllers import INTERNAL_NAMES, PidController, SlidingModeController
-from tvc_core.model import ChannelPlant
+from tvc_core.controllers import (INTERNAL_NAMES, ObserverConstants, PidConstants,
+                                  PidController, SlidingModeController, SmcConstants)
+from tvc_core.fuzzy import FuzzyConstants
+from tvc_core.model import ChannelPlant, PlantStepConstants
 from tvc_core.params import ChannelConfig
 from tvc_core.reference import ReferenceTracker
 from tvc_core.sensors import ChannelSensors
-from tvc_core.sim import HISTORY_COLUMNS, period_ns, SimResult, simulate, SimulatedChannel
-from tvc_core.supervision import DISARMED, SensorSupervisor
+from tvc_core.sim import (ChannelStepConstants, HISTORY_COLUMNS, period_ns, SimResult, simulate,
+                          SimulatedChannel)
+from tvc_core.supervision import DISARMED, SensorSupervisor, SupervisorConstants
 
 __all__ = ['KERNEL_FIELDS', 'run_channels_compiled', 'simulate_compiled', 'unsupported',
            'warm_up']
 
-# The parameters whose effect the kernel implements, section by section: what params.py had
-# when the kernel was written. A parameter not listed here (added since) must keep its default
-# for a channel to run compiled. The reference section is not listed: the kernel takes the
-# references from the scalar tracker itself.
+# The parameters whose effect the kernel implements, section by section of ChannelConfig: what
+# params.py had when the kernel was written. A parameter not listed here (added since), or a
+# section not listed at all, must keep its default for a channel to run compiled. The
+# reference's parameters act through the scalar tracker, whose references the kernel takes.
 KERNEL_FIELDS = {
     'actuator': ('motor_inertia_kg_m2', 'motor_damping_nm_s_per_rad', 'gear_ratio',
                  'transmission_efficiency', 'screw_lead_m', 'moment_arm_m',
@@ -68,6 +73,9 @@ KERNEL_FIELDS = {
             'switching_gain_nm'),
     'pid': ('kp_nm_per_rad', 'ki_nm_per_rad_s', 'kd_nm_s_per_rad', 'setpoint_weight',
             'integral_limit_nm', 'integral_band_rad'),
+    'reference': ('profile', 'amplitude_rad', 'offset_rad', 'start_s', 'period_s', 'chirp_f0_hz',
+                  'chirp_f1_hz', 'chirp_duration_s', 'rate_limit_rad_s', 'accel_limit_rad_s2',
+                  'limit_margin_rad'),
     'supervisor': ('sensor_timeout_periods', 'reference_timeout_s', 'max_reference_rate_rad_s',
                    'max_reference_accel_rad_s2', 'max_motor_rate_rad_s', 'max_disagreement_rad',
                    'frozen_samples'),
@@ -79,108 +87,60 @@ _LAW_SMC, _LAW_PID = 0, 1
 _RAN, _FAULT, _NOT_FINITE = 0, 1, 2
 
 
-class _Plant(NamedTuple):
-    """ChannelPlant's constants, as the kernel takes them."""
-
-    tl_m: float
-    tl_n: float
-    upper: float
-    lower: float
-    has_deadzone: bool
-    limit_rad: float
-    torque_limit_nm: float
-    H: float
-    Hm: float
-    Kr: float
-    Bn: float
-    finest: int
-    # SimulatedChannel and the disturbance
-    period_ns: int
-    delay: int
-    sensor_every: int
-    dist_amplitude: float
-    dist_frequency: float
-    dist_phase: float
-    dist_start: float
-    dist_end: float
+def _joined(name: str, *parts: type, leading: tuple = ()) -> type:
+    """The type of one argument of the kernel: a named tuple of the fields ``leading`` and those
+    of the constants ``parts`` (the NamedTuple types the mirrored classes hand over), each name
+    once."""
+    names = dict.fromkeys([*leading, *(f for part in parts for f in part._fields)])
+    return collections.namedtuple(name, list(names), module=__name__)
 
 
-class _Sensors(NamedTuple):
-    """ChannelSensors' constants."""
+# the plant with its channel (SimulatedChannel: timing, delay line, disturbance)
+_PLANT_PARTS = (PlantStepConstants, ChannelStepConstants)
+_Plant = _joined('_Plant', *_PLANT_PARTS)
+# the law (SlidingModeController or PidController, the other one's fields at zero) with its
+# observer and fuzzy system, and the supervisor
+_LAW_PARTS = (ObserverConstants, SmcConstants, FuzzyConstants, PidConstants,
+              SupervisorConstants)
+_Law = _joined('_Law', *_LAW_PARTS, leading=('kind',))
+_FIELD_TYPE = {name: tp for part in _PLANT_PARTS + _LAW_PARTS
+               for name, tp in typing.get_type_hints(part).items()}
+# a history row and the internals, by name: the kernel writes each quantity where the scalar
+# loop's names put it (an argument, not a global, which numba would freeze into its cache)
+_Row = collections.namedtuple('_Row', HISTORY_COLUMNS, module=__name__)
+_Internals = collections.namedtuple('_Internals', INTERNAL_NAMES, module=__name__)
+_ROW = _Row(*range(len(HISTORY_COLUMNS)))
+_INTERNALS = _Internals(*range(len(INTERNAL_NAMES)))
 
-    ideal: bool
-    count_rad: float
-    full_scale_rad: float
-    lsb_rad: float
-    codes: int
-    noise_rad: float
-    has_errors: bool
-    encoder_offset_motor_rad: float
-    transducer_gain: float
-    transducer_offset_rad: float
 
-
-class _Law(NamedTuple):
-    """The constants of SlidingModeController or PidController, their observer and the
-    supervisor."""
-
-    kind: int
-    H: float
-    Hm: float
-    N: float
-    torque_limit_nm: float
-    alpha_defl: float
-    # observer
-    T: float
-    J_eq: float
-    Vm: float
-    angle_gain: float
-    rate_gain: float
-    observer_delay: int
-    # SMC
-    k: float
-    k_prime: float
-    eta: float
-    mass: float
-    sign_switching: bool
-    switching_gain_nm: float
-    band: float
-    gamma1_bound_nm: float
-    rho_step: float
-    gamma1_step: float
-    sets: int
-    range1: float
-    range2: float
-    c1: float
-    c2: float
-    friction_bound_nm: float
-    # PID
-    kp: float
-    ki: float
-    kd: float
-    setpoint_weight: float
-    integral_limit_nm: float
-    integral_band_rad: float
-    nozzle_per_motor_rad: float
-    # supervisor
-    sup_nozzle_per_motor_rad: float
-    sup_noisy: bool
-    sup_period_s: float
-    max_motor_rate: float
-    max_disagreement: float
-    frozen_samples: int
+def _filled(cls: type, *constants, **extra):
+    """``cls`` from the constants the classes handed over, each value of its field's type (one
+    signature for numba to compile); a name several of them hand over (the law's and its
+    observer's N) must have one value, else None; a field none of them has (the other law's)
+    is zero."""
+    values = dict(extra)
+    for c in constants:
+        for name, value in c._asdict().items():
+            value = _FIELD_TYPE[name](value)
+            if values.setdefault(name, value) != value:
+                return None
+    return cls(**{name: values[name] if name in values else _FIELD_TYPE[name]()
+                  for name in cls._fields})
 
 
 def unsupported(cfg: ChannelConfig) -> list[str]:
     """The parameters of ``cfg`` the kernel does not implement that are not at their default
-    (the channel then runs the scalar loop); [] if it can run compiled."""
+    (the channel then runs the scalar loop); [] if it can run compiled. Every section of
+    ``cfg`` is looked at: one :data:`KERNEL_FIELDS` does not name is implemented in none of its
+    parameters."""
     out = []
-    for section, known in KERNEL_FIELDS.items():
-        value = getattr(cfg, section)
+    for section in dataclasses.fields(cfg):
+        value = getattr(cfg, section.name)
+        known = KERNEL_FIELDS.get(section.name, ())
         default = type(value)()
         for f in dataclasses.fields(value):
             if f.name not in known and getattr(value, f.name) != getattr(default, f.name):
-                out.append(f'{section}.{f.name}')
+                out.append(f'{section.name}.{f.name}')
     return out
 
 
@@ -198,61 +158,23 @@ def _mirrored(loop, ctrl) -> bool:
 
 
 def _pack(loop, ctrl, n: int):
-    plant, sens, law, sup = loop.plant, loop.sensors, ctrl.law, ctrl.supervisor
-    dist = loop.cfg.disturbance
-    levels = plant._levels
-    phi = np.array([[m[0] for m in level] for level in levels], dtype=np.float64)
-    gam = np.array([[m[1] for m in level] for level in levels], dtype=np.float64)
-    p = _Plant(tl_m=plant._tl_m, tl_n=plant._tl_n, upper=plant._upper, lower=plant._lower,
-               has_deadzone=plant._has_deadzone, limit_rad=plant.limit_rad,
-               torque_limit_nm=plant.torque_limit_nm, H=plant.constants.H,
-               Hm=plant.constants.Hm, Kr=plant.params.shaft_stiffness_n_per_m,
-               Bn=plant.params.nozzle_stiffness_nm_per_rad, finest=plant._finest,
-               period_ns=loop.period_ns, delay=len(loop.pending),
-               sensor_every=loop.sensor_every, dist_amplitude=dist.amplitude_nm,
-               dist_frequency=dist.frequency_hz, dist_phase=dist.phase_rad,
-               dist_start=dist.start_s, dist_end=dist.end_s)
-    s = _Sensors(ideal=sens.ideal, count_rad=sens.count_rad, full_scale_rad=sens.full_scale_rad,
-                 lsb_rad=sens.lsb_rad, codes=sens.codes, noise_rad=sens.noise_rad,
-                 has_errors=sens.has_errors,
-                 encoder_offset_motor_rad=sens.encoder_offset_motor_rad,
-                 transducer_gain=sens.transducer_gain,
-                 transducer_offset_rad=sens.transducer_offset_rad)
-    samples = 0 if sens.ideal else (n + loop.sensor_every - 1) // loop.sensor_every
-    noise = sens.upcoming_noise(samples)
-    obs, limits = law.observer, sup.limits
+    """The kernel's arguments for one channel, from the constants its classes hand over; None
+    if they disagree on one the kernel holds once."""
+    plant, sensors, law = loop.plant, loop.sensors, ctrl.law
+    phi, gam = plant.transition_matrices()
+    p = _filled(_Plant, plant.kernel_constants(), loop.kernel_constants())
+    s = sensors.kernel_constants()
+    samples = 0 if s.ideal else (n + loop.sensor_every - 1) // loop.sensor_every
+    noise = sensors.upcoming_noise(samples)
     smc = isinstance(law, SlidingModeController)
-    g = law.gains
-    fuzzy = law.fuzzy if smc else None
-    centres = np.array(fuzzy.centres if smc else [[0.0], [0.0]], dtype=np.float64)
-    c = law.constants
-    lw = _Law(kind=_LAW_SMC if smc else _LAW_PID, H=c.H, Hm=c.Hm, N=c.N,
-              torque_limit_nm=law.torque_limit_nm, alpha_defl=law.alpha_defl,
-              T=obs.period_s, J_eq=obs.J_eq, Vm=obs.Vm, angle_gain=obs.angle_gain,
-              rate_gain=obs.rate_gain, observer_delay=len(obs.pending),
-              k=g.k if smc else 0.0, k_prime=g.k_prime if smc else 0.0,
-              eta=g.eta if smc else 0.0, mass=law.mass if smc else 0.0,
-              sign_switching=law.sign_switching if smc else False,
-              switching_gain_nm=g.switching_gain_nm if smc else 0.0,
-              band=g.adaptation_band_m_per_s if smc else 0.0,
-              gamma1_bound_nm=g.gamma1_bound_nm if smc else 0.0,
-              rho_step=law.rho_step if smc else 0.0,
-              gamma1_step=law.gamma1_step if smc else 0.0,
-              sets=fuzzy.sets if smc else 1,
-              range1=fuzzy.ranges[0] if smc else 0.0, range2=fuzzy.ranges[1] if smc else 0.0,
-              c1=fuzzy.inv_two_sigma2[0] if smc else 0.0,
-              c2=fuzzy.inv_two_sigma2[1] if smc else 0.0,
-              friction_bound_nm=fuzzy.bound if smc else 0.0,
-              kp=0.0 if smc else g.kp_nm_per_rad, ki=0.0 if smc else g.ki_nm_per_rad_s,
-              kd=0.0 if smc else g.kd_nm_s_per_rad,
-              setpoint_weight=0.0 if smc else g.setpoint_weight,
-              integral_limit_nm=0.0 if smc else g.integral_limit_nm,
-              integral_band_rad=0.0 if smc else g.integral_band_rad,
-              nozzle_per_motor_rad=c.nozzle_per_motor_rad,
-              sup_nozzle_per_motor_rad=sup.nozzle_per_motor_rad, sup_noisy=sup.noisy,
-              sup_period_s=sup.period_s, max_motor_rate=limits.max_motor_rate_rad_s,
-              max_disagreement=limits.max_disagreement_rad,
-              frozen_samples=limits.frozen_samples)
+    parts = [law.observer.kernel_constants(), law.kernel_constants(),
+             ctrl.supervisor.kernel_constants()]
+    if smc:
+        parts.append(law.fuzzy.kernel_constants())
+    lw = _filled(_Law, *parts, kind=_LAW_SMC if smc else _LAW_PID)
+    centres = np.array(law.fuzzy.centres if smc else [[0.0], [0.0]], dtype=np.float64)
+    if p is None or lw is None:
+        return None
     return phi, gam, p, s, noise, lw, centres
 
 
@@ -308,14 +230,18 @@ def run_channels_compiled(setups: list, n: int, T: float, ap_every: int,
                            loop.period_ns)
         if refs is None:
             continue
-        phi, gam, p, s, noise, lw, centres = _pack(loop, ctrl, n)
+        packed = _pack(loop, ctrl, n)
+        if packed is None:
+            continue
+        phi, gam, p, s, noise, lw, centres = packed
         n_rho = lw.sets * lw.sets if (record_adaptive and lw.kind == _LAW_SMC) else 0
-        rows = np.empty((n, len(HISTORY_COLUMNS)))
-        internals = np.empty((n, len(INTERNAL_NAMES)))
+        # NaN where the kernel would leave a quantity unwritten: never the scalar loop's value
+        rows = np.full((n, len(HISTORY_COLUMNS)), np.nan)
+        internals = np.full((n, len(INTERNAL_NAMES)), np.nan)
         adaptive = np.empty((n, n_rho))
         status, stop_hits = _loop(n, period_ns(T), np.array(loop.plant.x, dtype=np.float64),
                                   phi, gam, p, s, noise, lw, centres, refs, rows, internals,
-                                  adaptive)
+                                  adaptive, _ROW, _INTERNALS)
         if status != _RAN:
             continue
         engines[name] = 'compiled'
@@ -517,11 +443,13 @@ def _observer_update(lw, obs, pending, head, measured, load):
 
 
 @_jit
-def _loop(n, step_ns, x0, phi, gam, p, s, noise, lw, centres, refs, rows, internals, adaptive):
+def _loop(n, step_ns, x0, phi, gam, p, s, noise, lw, centres, refs, rows, internals, adaptive,
+          col, ic):
     """sim._run_channels for one channel (SimulatedChannel.measure/advance, the
     SupervisedController with its SensorSupervisor, the law) from the plant state ``x0``; the
-    histories in ``rows``, ``internals`` and ``adaptive``. Returns (status, stop hits): _RAN,
-    or why it stopped."""
+    histories in ``rows``, ``internals`` and ``adaptive``, their columns by name (``col``: of
+    HISTORY_COLUMNS, ``ic``: of INTERNAL_NAMES). Returns (status, stop hits): _RAN, or why it
+    stopped."""
     x = x0.copy()
     new = np.zeros(4)
     trial = np.zeros(4)
@@ -584,19 +512,19 @@ def _loop(n, step_ns, x0, phi, gam, p, s, noise, lw, centres, refs, rows, intern
             return _FAULT, stop_state[1]
         if sup_has_last and y_stamp < last_stamp:
             return _FAULT, stop_state[1]
-        disagreement = y_nozzle - lw.sup_nozzle_per_motor_rad * y_motor
+        disagreement = y_nozzle - lw.nozzle_per_motor_rad * y_motor
         if k == 0:
             sup_offset = disagreement
         if sup_has_last:
-            dt = max(y_stamp - last_stamp, lw.sup_period_s)
+            dt = max(y_stamp - last_stamp, lw.period_s)
             jump = abs(y_motor - last_motor)
-            if jump > lw.max_motor_rate * dt:
+            if jump > lw.max_motor_rate_rad_s * dt:
                 return _FAULT, stop_state[1]
-            if lw.sup_noisy:
+            if lw.noisy:
                 identical = identical + 1 if y_nozzle == last_nozzle else 0
                 if identical >= lw.frozen_samples:
                     return _FAULT, stop_state[1]
-        if abs(disagreement - sup_offset) > lw.max_disagreement:
+        if abs(disagreement - sup_offset) > lw.max_disagreement_rad:
             return _FAULT, stop_state[1]
         sup_has_last = True
         last_stamp, last_motor, last_nozzle = y_stamp, y_motor, y_nozzle
@@ -673,14 +601,32 @@ def _loop(n, step_ns, x0, phi, gam, p, s, noise, lw, centres, refs, rows, intern
                                             + p.dist_phase)
         applied = _plant_step(p, phi, gam, x, applied, w, stop_state, new, trial, stack)
         row = rows[k]
-        row[0], row[1], row[2], row[3] = t, ref_angle, ref_rate, ref_acc
-        row[4], row[5], row[6], row[7] = x_row0, x_row1, x_row2, x_row3
-        row[8], row[9], row[10], row[11] = y_motor, y_nozzle, u, applied
-        row[12], row[13] = w, float(stop_state[0])
+        row[col.t_s] = t
+        row[col.ref_angle_rad] = ref_angle
+        row[col.ref_rate_rad_s] = ref_rate
+        row[col.ref_accel_rad_s2] = ref_acc
+        row[col.motor_angle_rad] = x_row0
+        row[col.motor_rate_rad_s] = x_row1
+        row[col.nozzle_angle_rad] = x_row2
+        row[col.nozzle_rate_rad_s] = x_row3
+        row[col.measured_motor_angle_rad] = y_motor
+        row[col.measured_nozzle_angle_rad] = y_nozzle
+        row[col.command_nm] = u
+        row[col.applied_nm] = applied
+        row[col.disturbance_nm] = w
+        row[col.at_stop] = float(stop_state[0])
         ins = internals[k]
-        ins[0], ins[1], ins[2], ins[3], ins[4] = i0, i1, i2, i3, i4
-        ins[5], ins[6], ins[7], ins[8] = th_m, w_m, th_n, w_n
-        ins[9], ins[10] = deflection, u_raw
+        ins[ic.error_rad] = i0
+        ins[ic.error_m] = i1
+        ins[ic.sliding_variable_m_s] = i2
+        ins[ic.friction_estimate_nm] = i3
+        ins[ic.gamma1_nm] = i4
+        ins[ic.motor_angle_est_rad] = th_m
+        ins[ic.motor_rate_est_rad_s] = w_m
+        ins[ic.nozzle_angle_est_rad] = th_n
+        ins[ic.nozzle_rate_est_rad_s] = w_n
+        ins[ic.deflection_est_m] = deflection
+        ins[ic.torque_unsaturated_nm] = u_raw
         if adaptive.shape[1]:
             adaptive[k, :] = rho
         if not math.isfinite(x[0] + x[1] + x[2] + x[3]):

@@ -29,7 +29,8 @@ from .sensors import SensorSample
 
 __all__ = ['ControlOutput', 'MotorObserver', 'SlidingModeController', 'PaperGains',
            'PaperLiteralController', 'PidController', 'INTERNAL_NAMES', 'CONTROLLER_KINDS',
-           'HIL_CONTROLLER_KINDS', 'make_controller', 'gains_of']
+           'HIL_CONTROLLER_KINDS', 'make_controller', 'gains_of', 'ObserverConstants',
+           'SmcConstants', 'PidConstants']
 
 # What --controller / the node's ``controller`` parameter may name. The literal law diverges
 # (README): it runs offline to be watched failing, never against an actuator.
@@ -61,6 +62,59 @@ class ControlOutput(NamedTuple):
 
     def as_dict(self) -> dict:
         return dict(zip(INTERNAL_NAMES, self.internals))
+
+
+# What each law's update() reads besides its state, for the compiled mirror of the laws
+# (tvc_campaign.kernel), which takes them from the kernel_constants() of each class.
+
+class ObserverConstants(NamedTuple):
+    """Of :meth:`MotorObserver.update`."""
+
+    T: float                # sample period [s]
+    J_eq: float
+    N: float                # (10)
+    Vm: float               # (9)
+    angle_gain: float
+    rate_gain: float
+    observer_delay: int     # commands held: the one applied is the oldest
+
+
+class SmcConstants(NamedTuple):
+    """Of :meth:`SlidingModeController.update` (with its observer's and fuzzy system's)."""
+
+    H: float
+    Hm: float
+    N: float
+    Vm: float
+    torque_limit_nm: float
+    alpha_defl: float       # the deflection filter's step
+    k: float
+    k_prime: float
+    eta: float
+    mass: float             # J_eq / Hm
+    sign_switching: bool
+    switching_gain_nm: float
+    band: float             # the adaptation band [m/s]
+    gamma1_bound_nm: float
+    rho_step: float         # T lambda1 b                                                  (24)
+    gamma1_step: float      # T lambda3 b                                                  (26)
+
+
+class PidConstants(NamedTuple):
+    """Of :meth:`PidController.update` (with its observer's)."""
+
+    H: float
+    Hm: float
+    T: float
+    torque_limit_nm: float
+    alpha_defl: float
+    kp: float
+    ki: float
+    kd: float
+    setpoint_weight: float
+    integral_limit_nm: float
+    integral_band_rad: float
+    nozzle_per_motor_rad: float
 
 
 class MotorObserver:
@@ -137,6 +191,11 @@ class MotorObserver:
         pend = self.pending
         del pend[0]
         pend.append(torque_nm)
+
+    def kernel_constants(self) -> ObserverConstants:
+        return ObserverConstants(T=self.period_s, J_eq=self.J_eq, N=self.N, Vm=self.Vm,
+                                 angle_gain=self.angle_gain, rate_gain=self.rate_gain,
+                                 observer_delay=len(self.pending))
 
 
 class SlidingModeController:
@@ -269,6 +328,16 @@ class SlidingModeController:
     @property
     def adaptive_parameters(self) -> list[float]:
         return self.fuzzy.parameters
+
+    def kernel_constants(self) -> SmcConstants:
+        """The constants :meth:`update` reads (its observer and fuzzy system hand theirs)."""
+        g, d = self.gains, self.constants
+        return SmcConstants(
+            H=d.H, Hm=d.Hm, N=d.N, Vm=self.Vm, torque_limit_nm=self.torque_limit_nm,
+            alpha_defl=self.alpha_defl, k=g.k, k_prime=g.k_prime, eta=g.eta, mass=self.mass,
+            sign_switching=self.sign_switching, switching_gain_nm=g.switching_gain_nm,
+            band=g.adaptation_band_m_per_s, gamma1_bound_nm=g.gamma1_bound_nm,
+            rho_step=self.rho_step, gamma1_step=self.gamma1_step)
 
 
 @dataclass(frozen=True)
@@ -463,6 +532,16 @@ class PidController:
     @property
     def adaptive_parameters(self) -> list[float]:
         return []
+
+    def kernel_constants(self) -> PidConstants:
+        """The constants :meth:`update` reads (its observer hands its own)."""
+        d, g = self.constants, self.gains
+        return PidConstants(
+            H=d.H, Hm=d.Hm, T=self.period_s, torque_limit_nm=self.torque_limit_nm,
+            alpha_defl=self.alpha_defl, kp=g.kp_nm_per_rad, ki=g.ki_nm_per_rad_s,
+            kd=g.kd_nm_s_per_rad, setpoint_weight=g.setpoint_weight,
+            integral_limit_nm=g.integral_limit_nm, integral_band_rad=g.integral_band_rad,
+            nozzle_per_motor_rad=d.nozzle_per_motor_rad)
 
 
 def gains_of(kind: str, cfg: ChannelConfig) -> SmcGains | PidGains:

@@ -21,8 +21,21 @@ from __future__ import annotations
 import math
 from math import exp
 from operator import mul
+from typing import NamedTuple
 
-__all__ = ['FuzzyFriction']
+__all__ = ['FuzzyFriction', 'FuzzyConstants']
+
+
+class FuzzyConstants(NamedTuple):
+    """What :meth:`FuzzyFriction.evaluate` and :meth:`FuzzyFriction.adapt` read besides rho and
+    the centres, for the compiled mirror of them (tvc_campaign.kernel)."""
+
+    sets: int                   # M
+    range1: float               # the inputs are clipped to +- these: angle [rad], rate [rad/s]
+    range2: float
+    c1: float                   # 1 / (2 sigma^2) of each input's membership functions
+    c2: float
+    friction_bound_nm: float    # the projection bound of rho
 
 
 class FuzzyFriction:
@@ -94,3 +107,9 @@ class FuzzyFriction:
     def parameters(self) -> list[float]:
         """rho flattened row by row (l1 major); a new list after every change, never mutated."""
         return self.rho
+
+    def kernel_constants(self) -> FuzzyConstants:
+        """The constants :meth:`evaluate` and :meth:`adapt` read (with :attr:`centres`)."""
+        return FuzzyConstants(sets=self.sets, range1=self.ranges[0], range2=self.ranges[1],
+                              c1=self.inv_two_sigma2[0], c2=self.inv_two_sigma2[1],
+                              friction_bound_nm=self.bound)

@@ -24,13 +24,15 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
 from .linalg import expm
 from .params import ActuatorParams, DisturbanceParams
 
-__all__ = ['ActuatorConstants', 'ChannelPlant', 'PlantState', 'deadzone', 'disturbance_torque']
+__all__ = ['ActuatorConstants', 'ChannelPlant', 'PlantState', 'PlantStepConstants', 'deadzone',
+           'disturbance_torque']
 
 
 @dataclass(frozen=True)
@@ -78,6 +80,25 @@ class PlantState:
     motor_rate_rad_s: float = 0.0
     nozzle_angle_rad: float = 0.0
     nozzle_rate_rad_s: float = 0.0
+
+
+class PlantStepConstants(NamedTuple):
+    """What :meth:`ChannelPlant.step` reads besides its state, inputs and the matrices of
+    :meth:`ChannelPlant.transition_matrices`: all that another implementation of the step (the
+    compiled loop of tvc_campaign) may take from the plant."""
+
+    tl_m: float             # Tl = tl_m th_m - tl_n th_n [N m/rad]                        (11)
+    tl_n: float
+    upper: float            # U+, U- of the dead-zone [N m]                                (4)
+    lower: float
+    has_deadzone: bool
+    limit_rad: float        # the hard stop
+    torque_limit_nm: float  # the drive's saturation
+    H: float                # moment arm [m]
+    Hm: float               # screw travel per motor radian [m/rad]                       (13)
+    Kr: float               # shaft stiffness [N/m]
+    Bn: float               # nozzle stiffness [N m/rad]                                  (12)
+    finest: int             # the finest piece of a sample is dt / 2**finest
 
 
 # Regions: index = 3 * stop + zone, zone 0: engaged above U+, 1: gap, 2: engaged below U-;
@@ -329,3 +350,21 @@ class ChannelPlant:
     @property
     def state(self) -> PlantState:
         return PlantState(*self.x)
+
+    # ---- for the compiled mirror of step() (tvc_campaign.kernel) ----------------------------
+    def kernel_constants(self) -> PlantStepConstants:
+        """The constants :meth:`step` reads (they change only with the parameters)."""
+        p = self.params
+        return PlantStepConstants(
+            tl_m=self._tl_m, tl_n=self._tl_n, upper=self._upper, lower=self._lower,
+            has_deadzone=self._has_deadzone, limit_rad=self.limit_rad,
+            torque_limit_nm=self.torque_limit_nm, H=self.constants.H, Hm=self.constants.Hm,
+            Kr=p.shaft_stiffness_n_per_m, Bn=p.nozzle_stiffness_nm_per_rad, finest=self._finest)
+
+    def transition_matrices(self) -> tuple[np.ndarray, np.ndarray]:
+        """The exact discretisations :meth:`step` applies, Phi as ``[level, region, 4, 4]`` and
+        Gamma (inputs u, w, 1) as ``[level, region, 4, 3]``, for dt / 2**level (level 0 to
+        ``finest``) and the regions 3 * stop + zone."""
+        levels = self._levels
+        return (np.array([[m[0] for m in level] for level in levels], dtype=np.float64),
+                np.array([[m[1] for m in level] for level in levels], dtype=np.float64))

@@ -16,7 +16,7 @@ import numpy as np
 
 from .params import SensorParams
 
-__all__ = ['SensorSample', 'ChannelSensors', 'sensor_seeds']
+__all__ = ['SensorSample', 'ChannelSensors', 'SensorConstants', 'sensor_seeds']
 
 _NOISE_BLOCK = 4096
 
@@ -32,6 +32,22 @@ class SensorSample(NamedTuple):
     nozzle_angle_rad: float
     motor_rate_rad_s: float = math.nan
     nozzle_rate_rad_s: float = math.nan
+
+
+class SensorConstants(NamedTuple):
+    """What :meth:`ChannelSensors.sample` reads besides the state and the noise stream, for
+    the compiled mirror of it (tvc_campaign.kernel)."""
+
+    ideal: bool
+    count_rad: float                 # one encoder count
+    full_scale_rad: float            # the transducer's range, +-
+    lsb_rad: float                   # one transducer code
+    codes: int
+    noise_rad: float                 # standard deviation of the transducer's noise
+    has_errors: bool                 # any offset or gain error at all
+    encoder_offset_motor_rad: float
+    transducer_gain: float
+    transducer_offset_rad: float
 
 
 def sensor_seeds(seed: int, n_channels: int) -> list[int]:
@@ -85,6 +101,14 @@ class ChannelSensors:
         v = self._noise[self._i]
         self._i += 1
         return v
+
+    def kernel_constants(self) -> SensorConstants:
+        """The constants :meth:`sample` reads."""
+        return SensorConstants(
+            ideal=self.ideal, count_rad=self.count_rad, full_scale_rad=self.full_scale_rad,
+            lsb_rad=self.lsb_rad, codes=self.codes, noise_rad=self.noise_rad,
+            has_errors=self.has_errors, encoder_offset_motor_rad=self.encoder_offset_motor_rad,
+            transducer_gain=self.transducer_gain, transducer_offset_rad=self.transducer_offset_rad)
 
     def upcoming_noise(self, count: int) -> np.ndarray:
         """The next ``count`` noise values the transducer will use, without using them (the

@@ -18,7 +18,7 @@ from array import array
 import time as _time
 import warnings
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Callable, NamedTuple
 
 import numpy as np
 
@@ -31,8 +31,8 @@ from .reference import Profile
 from .sensors import ChannelSensors, sensor_seeds
 from .supervision import SupervisedController
 
-__all__ = ['ChannelRun', 'SimResult', 'simulate', 'SimulatedChannel', 'decimation', 'period_ns',
-           'HISTORY_COLUMNS', 'can_fork']
+__all__ = ['ChannelRun', 'SimResult', 'simulate', 'SimulatedChannel', 'ChannelStepConstants',
+           'decimation', 'period_ns', 'HISTORY_COLUMNS', 'can_fork']
 
 
 def period_ns(period_s: float) -> int:
@@ -56,6 +56,20 @@ def decimation(loop_rate_hz: float, rate_hz: float, what: str) -> int:
         raise ParameterError(f'{what} = {rate_hz:g} Hz: must be an integer multiple or '
                              f'divisor of the loop rate {loop_rate_hz:g} Hz')
     return int(round(ratio))
+
+
+class ChannelStepConstants(NamedTuple):
+    """What :meth:`SimulatedChannel.measure` and :meth:`SimulatedChannel.advance` read besides
+    the plant and the sensors, for the compiled mirror of them (tvc_campaign.kernel)."""
+
+    period_ns: int
+    delay: int              # commands queued ahead of the one the plant applies
+    sensor_every: int       # loop samples per sensor sample
+    dist_amplitude: float   # the disturbance w(t) (DisturbanceParams)
+    dist_frequency: float
+    dist_phase: float
+    dist_start: float
+    dist_end: float
 
 
 class SimulatedChannel:
@@ -125,6 +139,14 @@ class SimulatedChannel:
         plant = self.plant
         return (applied, plant.transmitted_torque_nm(x), plant.friction_nm(x),
                 self.disturbance_nm, float(plant.at_stop))
+
+    def kernel_constants(self) -> ChannelStepConstants:
+        """The constants of the channel's timing, delay line and disturbance, now."""
+        d = self.cfg.disturbance
+        return ChannelStepConstants(
+            period_ns=self.period_ns, delay=len(self.pending), sensor_every=self.sensor_every,
+            dist_amplitude=d.amplitude_nm, dist_frequency=d.frequency_hz, dist_phase=d.phase_rad,
+            dist_start=d.start_s, dist_end=d.end_s)
 
     def status(self, name: str, hardware_id: str, steps: int) -> DiagnosticRecord:
         """The channel's health: ERROR while the nozzle rests on a hard stop."""

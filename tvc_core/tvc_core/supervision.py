@@ -21,6 +21,7 @@ so the offline run and the ROS run take the same decisions:
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 from .controllers import ControlOutput, gains_of, INTERNAL_NAMES, make_controller, PaperGains
 from .model import ActuatorConstants
@@ -28,10 +29,23 @@ from .params import ChannelConfig
 from .reference import GuardResult, ReferenceSample, ReferenceTracker
 from .sensors import SensorSample
 
-__all__ = ['SupervisedController', 'SensorSupervisor', 'DISARMED', 'ARMED', 'FAULT']
+__all__ = ['SupervisedController', 'SensorSupervisor', 'SupervisorConstants', 'DISARMED', 'ARMED',
+           'FAULT']
 
 DISARMED, ARMED, FAULT = 'disarmed', 'armed', 'fault'
 _NAN_INTERNALS = (math.nan,) * len(INTERNAL_NAMES)
+
+
+class SupervisorConstants(NamedTuple):
+    """What :meth:`SensorSupervisor.check` reads, for the compiled mirror of it
+    (tvc_campaign.kernel)."""
+
+    nozzle_per_motor_rad: float
+    noisy: bool                      # the frozen-transducer check is on
+    period_s: float
+    max_motor_rate_rad_s: float
+    max_disagreement_rad: float      # of nozzle angle
+    frozen_samples: int
 
 
 class SensorSupervisor:
@@ -80,6 +94,14 @@ class SensorSupervisor:
                     f'{math.degrees(disagreement - self.offset):.3f} deg of nozzle angle '
                     f'(limit {math.degrees(p.max_disagreement_rad):.3f})')
         return ''
+
+    def kernel_constants(self) -> SupervisorConstants:
+        """The constants :meth:`check` reads."""
+        p = self.limits
+        return SupervisorConstants(
+            nozzle_per_motor_rad=self.nozzle_per_motor_rad, noisy=self.noisy,
+            period_s=self.period_s, max_motor_rate_rad_s=p.max_motor_rate_rad_s,
+            max_disagreement_rad=p.max_disagreement_rad, frozen_samples=p.frozen_samples)
 
 
 class SupervisedController:
