@@ -251,7 +251,7 @@ def canopen(duration: float) -> dict:
 def ros(duration: float, lockstep_runs: int = 3, drive: str = 'plant') -> dict:
     """Realtime (and, with the plant, ``lockstep_runs`` lockstep) ``tvc hil`` runs of the
     robust scenario; per clock mode, a list of one entry per run."""
-    from tvc_bringup.hil import STARTUP_S
+    from tvc_bringup.hil_options import STARTUP_S
     out = {}
     clocks = ['realtime'] + (['lockstep'] * lockstep_runs if drive == 'plant' else [])
     node = 'plant' if drive == 'plant' else 'canopen_driver'

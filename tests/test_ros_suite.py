@@ -194,7 +194,8 @@ def test_replay_into_a_fresh_controller_reproduces_the_commands(lockstep, tmp_pa
     """Golden log through ROS: replay the sensor and reference topics into a new lockstep
     controller node and record what it commands."""
     out, _ = lockstep
-    from tvc_bringup.hil import Bringup, node_parameters
+    from tvc_bringup.processes import Bringup
+    from tvc_bringup.rig import node_parameters
     b = Bringup(str(tmp_path / 'replay'))
     channels = scenario('robust').channels
     try:

@@ -20,7 +20,7 @@ def default_parameters(node: str, scenario_name: str = 'robust', clock: str = 'r
     """The parameter file of ``node`` for a scenario, as YAML text with a header."""
     import yaml
     from tvc_core.scenarios import scenario
-    from .hil import node_parameters
+    from .rig import node_parameters
     sc = scenario(scenario_name)
     extra = {'tvc_plant': {'rate_hz': 1000.0, 'clock_mode': clock, 'seed': 0},
              'tvc_controller': {'rate_hz': 1000.0, 'clock_mode': clock, 'controller': 'smc',
@@ -38,7 +38,7 @@ def _canopen_driver_defaults(channels) -> dict:
     """The driver's own parameters: the bus, the drives' node ids and their scaling."""
     from tvc_core.cia402 import Cia402Params
     from tvc_core.params import to_mapping
-    from .hil import CANOPEN_RATE_HZ, canopen_parameters
+    from .rig import CANOPEN_RATE_HZ, canopen_parameters
     return {'rate_hz': CANOPEN_RATE_HZ, 'can_interface': 'socketcand',
             'can_channel': '127.0.0.1:29536/tvc', 'can_bitrate': 1000000, 'node_ids': [1, 2],
             'canopen': {**to_mapping(Cia402Params()), **canopen_parameters(channels)}}
@@ -125,7 +125,7 @@ def _run_node(node_class, name: str, params: dict) -> int:
     import tempfile
     import yaml
     from tvc_ros.runner import run
-    from .hil import PARAMETER_FILE_KEY
+    from .rig import PARAMETER_FILE_KEY
     with tempfile.NamedTemporaryFile('w', suffix='.yaml', delete=False) as f:
         yaml.safe_dump({PARAMETER_FILE_KEY: {'ros__parameters': params}}, f)
     try:

@@ -201,7 +201,8 @@ def _run(args) -> int:
     from tvc_core.conformance import evaluate, format_table
     from tvc_core.params import apply_overrides_file, DriveParams
     from tvc_core.scenarios import scenario
-    from .hil import Bringup, CANOPEN_RATE_HZ, start_drive
+    from .processes import Bringup
+    from .rig import default_rate_hz, start_drive
     channels = scenario('sine').channels           # Bn = 5 N m/rad, no disturbance
     if args.params:
         channels = apply_overrides_file(args.params, channels)
@@ -213,7 +214,7 @@ def _run(args) -> int:
     rate = args.rate
     b = None
     if args.drive != 'none':
-        rate = rate or (CANOPEN_RATE_HZ if args.drive == 'canopen' else 1000.0)
+        rate = rate or default_rate_hz(args.drive)
         run_dir = os.path.abspath(args.out or tempfile.mkdtemp(prefix='tvc-conformance-'))
         b = Bringup(run_dir)
         stats = {n: b.path('stats', f'{n}.json') for n in
