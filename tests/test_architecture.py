@@ -115,3 +115,19 @@ def test_packages_import_only_the_layers_below_them():
             other = dep.split('.')[0]
             if other != pkg:
                 assert LAYER.get(other, 2) < mine, f'{name} imports {dep}'
+
+
+def test_topic_names_come_only_from_the_interface_module():
+    """Every topic name of the contract is written once, in tvc_core/interface.py: any other
+    module takes it from there (its absolute name, or ``relative()`` of it), never a literal."""
+    from tvc_core.interface import NAMESPACE, relative, TOPICS
+    names = {t.name for t in TOPICS} | {relative(t.name) for t in TOPICS
+                                        if t.name.startswith(NAMESPACE + '/')}
+    found = []
+    for name, path in MODULES.items():
+        if name == 'tvc_core.interface':
+            continue
+        for node in ast.walk(ast.parse(path.read_text(encoding='utf-8'))):
+            if isinstance(node, ast.Constant) and node.value in names:
+                found.append(f'{path.relative_to(ROOT)}:{node.lineno} {node.value!r}')
+    assert not found, 'topic names written outside tvc_core/interface.py:\n' + '\n'.join(found)

@@ -24,7 +24,8 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from trajectory_msgs.msg import JointTrajectory
 
 from tvc_core.cdr import CdrError, decode_clock, JointTrajectoryEncoder
-from tvc_core.interface import DiagnosticRecord, nozzle_joint
+from tvc_core.interface import (CLOCK_TOPIC, DiagnosticRecord, DIAGNOSTICS_TOPIC, nozzle_joint,
+                                REFERENCE_TOPIC, relative)
 from tvc_core.params import CHANNEL_NAMES
 from tvc_core.reference import Profile, ReferenceClampWarning
 from tvc_core.scenarios import scenario
@@ -57,17 +58,17 @@ class AutopilotNode(TvcNode):
                                              self.token).encode
         self.period_ns = int(round(1e9 / self.rate_hz))
         lockstep = self.clock_mode == 'lockstep'
-        self.pub = self.create_publisher(JointTrajectory, 'tvc/reference',
-                                         loop_topic_qos('/tvc/reference', lockstep))
-        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics',
-                                              topic_qos('/diagnostics'))
+        self.pub = self.create_publisher(JointTrajectory, relative(REFERENCE_TOPIC),
+                                         loop_topic_qos(REFERENCE_TOPIC, lockstep))
+        self.pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC,
+                                              topic_qos(DIAGNOSTICS_TOPIC))
         self.published = 0
         self.last_ns = None
         self.clock_ns = 0             # lockstep: the plant's time
         self.lockstep = lockstep
         if lockstep:
-            self.create_subscription(ClockMsg, '/clock', self._on_clock,
-                                     loop_topic_qos('/clock', True), raw=True)
+            self.create_subscription(ClockMsg, CLOCK_TOPIC, self._on_clock,
+                                     loop_topic_qos(CLOCK_TOPIC, True), raw=True)
         else:
             self.epoch_ns = self.epoch_ns or time.time_ns()
             # ticks on the scenario's grid (epoch + k periods), just after each point, as

@@ -45,8 +45,10 @@ def run_checker(plan_kwargs: dict, rate_hz: float | None = None, timeout_s: floa
     from std_msgs.msg import String
     from tvc_core.authority import session_token
     from tvc_core.cdr import CdrError, decode_joint_state, JointStateEncoder
-    from tvc_core.conformance import COMMAND_TOPIC, CONTRACT_TOPICS, Plan, Record
-    from tvc_core.interface import DRIVE_COMMANDER_TOPIC, motor_joint, nozzle_joint
+    from tvc_core.conformance import CONTRACT_TOPICS, Plan, Record
+    from tvc_core.interface import (DRIVE_COMMANDER_TOPIC, motor_joint, MOTOR_STATES_TOPIC,
+                                    nozzle_joint, NOZZLE_STATES_TOPIC, relative,
+                                    TORQUE_COMMAND_TOPIC)
     from tvc_core.params import CHANNEL_NAMES
     from tvc_ros.qos import topic_qos
     from tvc_ros.runner import ros_environment
@@ -65,7 +67,8 @@ def run_checker(plan_kwargs: dict, rate_hz: float | None = None, timeout_s: floa
     encode = JointStateEncoder(motors, rec.token).encode
     foreign = [JointStateEncoder(motors, session_token('/tvc_conformance_intruder')).encode,
                JointStateEncoder(motors, '').encode]
-    pub = node.create_publisher(JointState, COMMAND_TOPIC[1:], topic_qos(COMMAND_TOPIC))
+    pub = node.create_publisher(JointState, relative(TORQUE_COMMAND_TOPIC),
+                                topic_qos(TORQUE_COMMAND_TOPIC))
     state = {'plan': None, 'phases': None, 'ends': None, 'k': 0, 'done': False, 'steps': []}
 
     def values(names, array, wanted):
@@ -131,11 +134,11 @@ def run_checker(plan_kwargs: dict, rate_hz: float | None = None, timeout_s: floa
         rec.nozzle_frames.append(msg.frame_id)
         rec.nozzle_positions[msg.stamp_ns] = values(msg.names, msg.position, nozzles)
 
-    node.create_subscription(JointState, 'tvc/motor/joint_states', on_motor,
-                             topic_qos('/tvc/motor/joint_states'), raw=True)
-    node.create_subscription(JointState, 'tvc/nozzle/joint_states', on_nozzle,
-                             topic_qos('/tvc/nozzle/joint_states'), raw=True)
-    node.create_subscription(String, DRIVE_COMMANDER_TOPIC[1:],
+    node.create_subscription(JointState, relative(MOTOR_STATES_TOPIC), on_motor,
+                             topic_qos(MOTOR_STATES_TOPIC), raw=True)
+    node.create_subscription(JointState, relative(NOZZLE_STATES_TOPIC), on_nozzle,
+                             topic_qos(NOZZLE_STATES_TOPIC), raw=True)
+    node.create_subscription(String, relative(DRIVE_COMMANDER_TOPIC),
                              lambda m: rec.commander.append((time.time_ns(), m.data)),
                              topic_qos(DRIVE_COMMANDER_TOPIC))
     try:
@@ -144,15 +147,15 @@ def run_checker(plan_kwargs: dict, rate_hz: float | None = None, timeout_s: floa
             if time.monotonic() > end:
                 raise UserError(
                     f'no drive answered within {timeout_s:g} s ({state["k"]} samples taken): '
-                    'is something publishing /tvc/motor/joint_states in this ROS_DOMAIN_ID?')
+                    f'is something publishing {MOTOR_STATES_TOPIC} in this ROS_DOMAIN_ID?')
             executor.spin_once(timeout_sec=0.01)
         for name in CONTRACT_TOPICS:
             rec.publishers[name] = [(i.topic_type, *_qos_names(i.qos_profile))
                                     for i in node.get_publishers_info_by_topic(name)
                                     if i.node_name != node.get_name()]
-        rec.subscribers[COMMAND_TOPIC] = [
+        rec.subscribers[TORQUE_COMMAND_TOPIC] = [
             (i.topic_type, *_qos_names(i.qos_profile))
-            for i in node.get_subscriptions_info_by_topic(COMMAND_TOPIC)
+            for i in node.get_subscriptions_info_by_topic(TORQUE_COMMAND_TOPIC)
             if i.node_name != node.get_name()]
     finally:
         executor.shutdown()

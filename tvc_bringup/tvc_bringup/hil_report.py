@@ -10,6 +10,7 @@ import sys
 from dataclasses import dataclass, field
 
 from tvc_core.bag import BagError
+from tvc_core.interface import TORQUE_COMMAND_TOPIC
 from tvc_core.report import print_report, run_report
 from tvc_core.timing import StealRecord
 
@@ -155,7 +156,7 @@ def window_timing(run_dir: str, epoch_ns: int, duration: float, rate_hz: float,
     try:
         reader = BagReader(run_dir)
         t = np.array([m.publish_time_ns
-                      for m in reader.messages(f'{namespace}/tvc/motor/torque_command')
+                      for m in reader.messages(namespace + TORQUE_COMMAND_TOPIC)
                       if commanders is None or sender(m.data) in commanders])
     except BagError as exc:
         return {'error': str(exc)}

@@ -33,6 +33,7 @@ import time
 
 from tvc_core.bag import BagError, BagWriter, LOG_TIME_OFFSET_KEY
 from tvc_core.cdr import CdrError, decode_clock
+from tvc_core.interface import CLOCK_TOPIC
 from tvc_ros.node import TvcNode
 from tvc_ros.params import declare
 from tvc_ros.discovery import new_topics
@@ -128,7 +129,7 @@ class RecorderNode(TvcNode):
         self.first_cpu_s = None      # the process's CPU time at the first message
         self.sim_now_ns = 0          # log_time 'clock': the newest /clock received
         # the rig's /clock (a namespaced rig remaps it)
-        self.clock_topic = self.resolve_topic_name('/clock')
+        self.clock_topic = self.resolve_topic_name(CLOCK_TOPIC)
         self.create_timer(self.discovery_s, self._discover, clock=self.steady)
         self.create_timer(self.flush_s, self._flush, clock=self.steady)
         self.create_timer(self.poll_s, self._take_all, clock=self.steady)

@@ -416,7 +416,8 @@ def replay(bag: str, rate: float = 1.0, topics: list[str] | None = None, loop: b
             _keyboard(playback, log)
         if clock_hz:
             from rosgraph_msgs.msg import Clock
-            clock_pub = node.create_publisher(Clock, '/clock', 10)
+            from tvc_core.interface import CLOCK_TOPIC
+            clock_pub = node.create_publisher(Clock, CLOCK_TOPIC, 10)
 
             def tick():
                 last = -1

@@ -7,6 +7,7 @@ from __future__ import annotations
 import yaml
 
 from tvc_core.errors import UserError
+from tvc_core.interface import CLOCK_TOPIC
 from tvc_core.params import ChannelConfig, CHANNEL_NAMES, PLANT_SECTIONS, to_mapping
 
 from .processes import Bringup, PROCESSES, wait_for_port
@@ -53,7 +54,7 @@ def rig_ros_args(namespace: str, lockstep: bool) -> list[str]:
         return []
     args = ['-r', f'__ns:={namespace}']
     if lockstep:
-        args += ['-r', f'/clock:={namespace}/clock']
+        args += ['-r', f'{CLOCK_TOPIC}:={namespace}{CLOCK_TOPIC}']
     return args
 
 

@@ -38,7 +38,9 @@ from sensor_msgs.msg import JointState
 from tvc_core.cdr import JointStateEncoder
 from tvc_core.cia402 import Cia402Params, wanted_state
 from tvc_core.drive import Drive
-from tvc_core.interface import DiagnosticRecord, motor_joint, nozzle_joint
+from tvc_core.interface import (DiagnosticRecord, DIAGNOSTICS_TOPIC, motor_joint,
+                                MOTOR_STATES_TOPIC, nozzle_joint, NOZZLE_STATES_TOPIC, relative,
+                                TORQUE_COMMAND_TOPIC)
 from tvc_core.params import CHANNEL_NAMES, DriveParams, InputParams, ParameterError
 from tvc_core.timing import CycleSchedule, LoopStats, next_cycle_ns
 from tvc_ros.node import TvcNode
@@ -115,12 +117,12 @@ class CanopenDriverNode(TvcNode):
             raise
         self.encoders = [JointStateEncoder(names, self.token)
                          for names in (motors, [nozzle_joint(ch) for ch in CHANNEL_NAMES])]
-        self.pub_motor = self.create_publisher(JointState, 'tvc/motor/joint_states',
-                                               topic_qos('/tvc/motor/joint_states'))
-        self.pub_nozzle = self.create_publisher(JointState, 'tvc/nozzle/joint_states',
-                                                topic_qos('/tvc/nozzle/joint_states'))
-        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics',
-                                              topic_qos('/diagnostics'))
+        self.pub_motor = self.create_publisher(JointState, relative(MOTOR_STATES_TOPIC),
+                                               topic_qos(MOTOR_STATES_TOPIC))
+        self.pub_nozzle = self.create_publisher(JointState, relative(NOZZLE_STATES_TOPIC),
+                                                topic_qos(NOZZLE_STATES_TOPIC))
+        self.pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC,
+                                              topic_qos(DIAGNOSTICS_TOPIC))
         self.bindings_seen = 0
         self.emcy_seen = 0
         self.stats = LoopStats(self.period_s)
@@ -128,8 +130,8 @@ class CanopenDriverNode(TvcNode):
         self.lock = threading.Lock()      # the Drive, between the cycle and the samples
         self.master.on_sample = self._on_sample
         self.poller = Poller(self)
-        self.poll_cmd = self.poller.subscribe(JointState, 'tvc/motor/torque_command',
-                                              loop_topic_qos('/tvc/motor/torque_command', False),
+        self.poll_cmd = self.poller.subscribe(JointState, relative(TORQUE_COMMAND_TOPIC),
+                                              loop_topic_qos(TORQUE_COMMAND_TOPIC, False),
                                               raw=True)
         phase_ns = int(cycle_phase * self.period_ns)
         first = next_cycle_ns(time.time_ns(), self.period_ns, phase_ns)

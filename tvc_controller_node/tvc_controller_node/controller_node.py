@@ -37,8 +37,10 @@ from trajectory_msgs.msg import JointTrajectory
 from tvc_core.cdr import JointStateEncoder
 from tvc_core.controller_loop import ControllerLoop
 from tvc_core.controllers import HIL_CONTROLLER_KINDS
-from tvc_core.interface import (controller_state_names, DRIVE_COMMANDER_TOPIC, motor_joint,
-                                nozzle_joint)
+from tvc_core.interface import (CONTROLLER_STATE_TOPIC, controller_state_names,
+                                DIAGNOSTICS_TOPIC, DRIVE_COMMANDER_TOPIC, motor_joint,
+                                MOTOR_STATES_TOPIC, nozzle_joint, NOZZLE_STATES_TOPIC,
+                                REFERENCE_TOPIC, relative, TORQUE_COMMAND_TOPIC)
 from tvc_core.params import CHANNEL_NAMES, InputParams
 from tvc_core.scenarios import scenario
 from tvc_core.timing import LoopStats
@@ -99,37 +101,36 @@ class ControllerNode(TvcNode):
             expected_autopilot=self.qualified_node_name(autopilot), rho_count=sets * sets)
         install_parameter_hooks(self, self.params, self._apply_parameters)
 
-        self.pub_cmd = self.create_publisher(JointState, 'tvc/motor/torque_command',
-                                             loop_topic_qos('/tvc/motor/torque_command',
-                                                            self.lockstep))
-        self.pub_state = self.create_publisher(JointState, 'tvc/controller/state',
-                                               loop_topic_qos('/tvc/controller/state',
+        self.pub_cmd = self.create_publisher(JointState, relative(TORQUE_COMMAND_TOPIC),
+                                             loop_topic_qos(TORQUE_COMMAND_TOPIC, self.lockstep))
+        self.pub_state = self.create_publisher(JointState, relative(CONTROLLER_STATE_TOPIC),
+                                               loop_topic_qos(CONTROLLER_STATE_TOPIC,
                                                               self.lockstep))
-        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics',
-                                              topic_qos('/diagnostics'))
+        self.pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC,
+                                              topic_qos(DIAGNOSTICS_TOPIC))
         self.encode_cmd = JointStateEncoder(motors, self.token).encode
         self.encode_state = JointStateEncoder(controller_state_names(sets), self.token).encode
-        self.create_subscription(String, DRIVE_COMMANDER_TOPIC[1:], self._on_drive_commander,
+        self.create_subscription(String, relative(DRIVE_COMMANDER_TOPIC), self._on_drive_commander,
                                  topic_qos(DRIVE_COMMANDER_TOPIC))
         self.create_service(SetBool, '~/arm', self._on_arm)
-        sensor_qos = loop_topic_qos('/tvc/motor/joint_states', self.lockstep)
-        ref_qos = loop_topic_qos('/tvc/reference', self.lockstep)
+        sensor_qos = loop_topic_qos(MOTOR_STATES_TOPIC, self.lockstep)
+        ref_qos = loop_topic_qos(REFERENCE_TOPIC, self.lockstep)
+        sensors = {'motor': relative(MOTOR_STATES_TOPIC), 'nozzle': relative(NOZZLE_STATES_TOPIC)}
         self.stats = LoopStats(self.period_s)
         self.next_graph_check_s = 0.0
         if self.lockstep:           # every sample is answered as it comes
-            for which in ('motor', 'nozzle'):
-                self.create_subscription(JointState, f'tvc/{which}/joint_states',
+            for which, name in sensors.items():
+                self.create_subscription(JointState, name,
                                          lambda data, w=which: self._on_lockstep_sensor(w, data),
                                          sensor_qos, raw=True)
-            self.create_subscription(JointTrajectory, 'tvc/reference',
+            self.create_subscription(JointTrajectory, relative(REFERENCE_TOPIC),
                                      self._on_lockstep_reference, ref_qos, raw=True)
         else:                       # the timer takes every input itself
             self.poller = Poller(self)
-            self.polled = [(which, self.poller.subscribe(JointState, f'tvc/{which}/joint_states',
-                                                         sensor_qos, raw=True))
-                           for which in ('motor', 'nozzle')]
+            self.polled = [(which, self.poller.subscribe(JointState, name, sensor_qos, raw=True))
+                           for which, name in sensors.items()]
             self.polled.append(('reference', self.poller.subscribe(
-                JointTrajectory, 'tvc/reference', ref_qos, raw=True)))
+                JointTrajectory, relative(REFERENCE_TOPIC), ref_qos, raw=True)))
             self.create_cycle_timer(self.period_s, int(cycle_phase * self.period_s * 1e9),
                                     self._tick)
         self.create_timer(0.5, self._publish_diagnostics, clock=self.steady)
@@ -186,7 +187,7 @@ class ControllerNode(TvcNode):
                 None in self.loop.sensors.arrival_s.values():
             return
         self.next_graph_check_s = now_s + 0.05
-        if not self.count_publishers(self.resolve_topic_name(DRIVE_COMMANDER_TOPIC[1:])):
+        if not self.count_publishers(self.resolve_topic_name(relative(DRIVE_COMMANDER_TOPIC))):
             self.loop.drive_has_no_commander_topic()
 
     def _tick(self) -> None:

@@ -35,7 +35,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .interface import DRIVE_COMMANDER_TOPIC, motor_joint, nozzle_joint, topic
+from .interface import (DRIVE_COMMANDER_TOPIC, motor_joint, MOTOR_STATES_TOPIC, nozzle_joint,
+                        NOZZLE_STATES_TOPIC, topic, TORQUE_COMMAND_TOPIC)
 from .params import ActuatorParams, CHANNEL_NAMES, InputParams
 from .timing import summary
 
@@ -43,8 +44,7 @@ __all__ = ['Plan', 'Phase', 'Record', 'Check', 'evaluate', 'format_table', 'expe
            'CONTRACT_TOPICS']
 
 # the topics a drive publishes (name, publisher side) and subscribes
-CONTRACT_TOPICS = ('/tvc/motor/joint_states', '/tvc/nozzle/joint_states', DRIVE_COMMANDER_TOPIC)
-COMMAND_TOPIC = '/tvc/motor/torque_command'
+CONTRACT_TOPICS = (MOTOR_STATES_TOPIC, NOZZLE_STATES_TOPIC, DRIVE_COMMANDER_TOPIC)
 _EFFORT_TOL_NM = 0.005      # torque actual "zero" (a drive's quantisation and offset)
 
 
@@ -178,10 +178,10 @@ def _topics(rec: Record) -> list[Check]:
         ok = bool(found) and all(f == want for f in found)
         shown = '; '.join(f'{t} {r} {d}' for t, r, d in found) or 'no publisher'
         out.append(Check(f'topic {name}', ok, shown, ' '.join(want)))
-    subs = rec.subscribers.get(COMMAND_TOPIC, [])
-    spec = topic(COMMAND_TOPIC)
+    subs = rec.subscribers.get(TORQUE_COMMAND_TOPIC, [])
+    spec = topic(TORQUE_COMMAND_TOPIC)
     ok = bool(subs) and all(t == spec.type and r == 'reliable' for t, r, _ in subs)
-    out.append(Check(f'subscribes {COMMAND_TOPIC}', ok,
+    out.append(Check(f'subscribes {TORQUE_COMMAND_TOPIC}', ok,
                      '; '.join(f'{t} {r} {d}' for t, r, d in subs) or 'no subscriber',
                      f'{spec.type} reliable'))
     motors = {motor_joint(c) for c in CHANNEL_NAMES}

@@ -1,9 +1,9 @@
 """The interface contract of the suite: every topic, its standard type, units, rate and QoS.
 
 This module is the single place the nodes, the recorder, ``tvc sim --out`` and ``tvc report``
-take topic names, types, joint names and QoS from; the README's table is generated from it
-(``tvc interface``). It is ROS-free: QoS is described as data here and turned into rclpy
-profiles by the nodes (``tvc_ros.qos``).
+take topic names (the ``*_TOPIC`` constants), types, joint names and QoS from; the README's
+table is generated from it (``tvc interface``). It is ROS-free: QoS is described as data here
+and turned into rclpy profiles by the nodes (``tvc_ros.qos``).
 
 A real drive replaces the plant node by publishing the two sensor topics and subscribing to the
 torque command; nothing else changes. The ``/tvc/sim/...`` topics exist only in simulation.
@@ -27,16 +27,37 @@ from .params import CHANNEL_NAMES
 __all__ = ['QosSpec', 'TopicSpec', 'TOPICS', 'SENSOR_DATA', 'RELIABLE', 'LATCHED',
            'motor_joint', 'nozzle_joint', 'topic', 'controller_state_names', 'rho_names',
            'SIM_LOAD_NAMES', 'REFERENCE_NAMES', 'LOCKSTEP_DEPTH', 'DRIVE_COMMANDER_TOPIC',
-           'qos_dict', 'NAMESPACE', 'DiagnosticRecord', 'DIAGNOSTIC_LEVELS', 'rig_namespace']
+           'qos_dict', 'NAMESPACE', 'DiagnosticRecord', 'DIAGNOSTIC_LEVELS', 'rig_namespace',
+           'MOTOR_STATES_TOPIC', 'NOZZLE_STATES_TOPIC', 'TORQUE_COMMAND_TOPIC',
+           'REFERENCE_TOPIC', 'CONTROLLER_STATE_TOPIC', 'SIM_STATES_TOPIC', 'SIM_LOADS_TOPIC',
+           'DIAGNOSTICS_TOPIC', 'CLOCK_TOPIC', 'relative']
 
 NAMESPACE = '/tvc'
-DRIVE_COMMANDER_TOPIC = '/tvc/drive/commander'
+# The topics, by their names in the contract and in the bags (a rig in a namespace prefixes
+# them). A node creates its endpoint on relative(name), so that its namespace applies; the
+# shared /diagnostics and rclpy's absolute /clock are given as they are.
+MOTOR_STATES_TOPIC = f'{NAMESPACE}/motor/joint_states'
+NOZZLE_STATES_TOPIC = f'{NAMESPACE}/nozzle/joint_states'
+TORQUE_COMMAND_TOPIC = f'{NAMESPACE}/motor/torque_command'
+REFERENCE_TOPIC = f'{NAMESPACE}/reference'
+CONTROLLER_STATE_TOPIC = f'{NAMESPACE}/controller/state'
+SIM_STATES_TOPIC = f'{NAMESPACE}/sim/joint_states'
+SIM_LOADS_TOPIC = f'{NAMESPACE}/sim/loads'
+DRIVE_COMMANDER_TOPIC = f'{NAMESPACE}/drive/commander'
+DIAGNOSTICS_TOPIC = '/diagnostics'
+CLOCK_TOPIC = '/clock'
 # History of every loop topic in lockstep, where each step is a message that must not be lost:
 # the recorder may lag this many steps behind before a writer lets go of a sample it has not
 # acknowledged (README, "Lockstep speed"). Keep-last, not keep-all: a keep-all writer waits for
 # its slowest reliable reader, and so lets any reader on the machine (a viewer, a suspended
 # `ros2 topic echo`) hold the loop back, or hang it.
 LOCKSTEP_DEPTH = 10000
+
+
+def relative(name: str) -> str:
+    """The name a node gives its endpoint of topic ``name`` for the node's namespace to apply
+    ('tvc/reference' for /tvc/reference: /left/tvc/reference in namespace /left)."""
+    return name.lstrip('/')
 
 
 def motor_joint(channel: str) -> str:
@@ -114,44 +135,44 @@ SIM_LOAD_QUANTITIES = ('applied_torque_nm', 'transmitted_torque_nm', 'friction_n
 SIM_LOAD_NAMES = [f'{ch}/{q}' for ch in CHANNEL_NAMES for q in SIM_LOAD_QUANTITIES]
 
 TOPICS = (
-    TopicSpec('/tvc/motor/joint_states', 'sensor_msgs/msg/JointState', 'plant or drive',
+    TopicSpec(MOTOR_STATES_TOPIC, 'sensor_msgs/msg/JointState', 'plant or drive',
               SENSOR_DATA, 'sensor rate (1 kHz)',
               'position rad (encoder count x 2 pi / counts per turn), velocity rad/s, effort '
               'N m', 'motor encoder angle per channel; joints {ch}_motor_joint; velocity where '
               'the drive measures it (ideal sensors, a drive\'s velocity actual), else empty; '
               'effort = torque actual (produced over the interval before the sample)'),
-    TopicSpec('/tvc/nozzle/joint_states', 'sensor_msgs/msg/JointState', 'plant or drive',
+    TopicSpec(NOZZLE_STATES_TOPIC, 'sensor_msgs/msg/JointState', 'plant or drive',
               SENSOR_DATA, 'sensor rate (1 kHz)', 'position rad',
               'nozzle angle transducer per channel; joints {ch}_nozzle_joint'),
-    TopicSpec('/tvc/motor/torque_command', 'sensor_msgs/msg/JointState', 'controller',
+    TopicSpec(TORQUE_COMMAND_TOPIC, 'sensor_msgs/msg/JointState', 'controller',
               RELIABLE, 'controller rate (1 kHz)', 'effort N m (motor torque)',
               'torque set-point per motor joint; header.stamp = stamp of the sensor sample it '
               'was computed from'),
-    TopicSpec('/tvc/reference', 'trajectory_msgs/msg/JointTrajectory', 'autopilot', RELIABLE,
+    TopicSpec(REFERENCE_TOPIC, 'trajectory_msgs/msg/JointTrajectory', 'autopilot', RELIABLE,
               'autopilot rate (100 Hz)', 'positions rad, velocities rad/s, accelerations rad/s^2',
               'nozzle angle reference, one point per message, joints {ch}_nozzle_joint; '
               'header.stamp = time the point is valid at'),
-    TopicSpec('/tvc/controller/state', 'sensor_msgs/msg/JointState', 'controller', RELIABLE,
+    TopicSpec(CONTROLLER_STATE_TOPIC, 'sensor_msgs/msg/JointState', 'controller', RELIABLE,
               'controller rate (1 kHz)', 'SI, unit in each name',
               'named values: {ch}/error_rad, sliding_variable_m_s, friction_estimate_nm, '
               'gamma1_nm, estimates, reference_rad (the reference followed), rho_i_j (fuzzy '
               'consequents)'),
-    TopicSpec('/tvc/sim/joint_states', 'sensor_msgs/msg/JointState', 'plant (sim only)',
+    TopicSpec(SIM_STATES_TOPIC, 'sensor_msgs/msg/JointState', 'plant (sim only)',
               RELIABLE, 'plant rate (1 kHz)', 'rad, rad/s, N m',
               'true motor and nozzle angles and rates; effort = applied motor torque / '
               'transmitted shaft torque D(Tl)', sim_only=True),
-    TopicSpec('/tvc/sim/loads', 'sensor_msgs/msg/JointState', 'plant (sim only)', RELIABLE,
+    TopicSpec(SIM_LOADS_TOPIC, 'sensor_msgs/msg/JointState', 'plant (sim only)', RELIABLE,
               'plant rate (1 kHz)', 'N m',
               'named values: {ch}/applied_torque_nm, transmitted_torque_nm, friction_nm, '
               'disturbance_nm, at_stop', sim_only=True),
-    TopicSpec('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', 'every node', RELIABLE,
+    TopicSpec(DIAGNOSTICS_TOPIC, 'diagnostic_msgs/msg/DiagnosticArray', 'every node', RELIABLE,
               '2 Hz', 'REP-107 levels',
               'health of each node and channel'),
     TopicSpec(DRIVE_COMMANDER_TOPIC, 'std_msgs/msg/String', 'plant or drive', LATCHED,
               'on change', 'session token',
               'the controller the drive obeys (its session token), empty while none is bound; '
               'a controller refuses to arm while the drive obeys another'),
-    TopicSpec('/clock', 'rosgraph_msgs/msg/Clock', 'plant (lockstep only)', RELIABLE,
+    TopicSpec(CLOCK_TOPIC, 'rosgraph_msgs/msg/Clock', 'plant (lockstep only)', RELIABLE,
               'every plant step', 's', 'simulation time in lockstep mode', sim_only=True),
 )
 
@@ -169,7 +190,7 @@ def rig_namespace(topic_names) -> str:
 
     Raises ValueError when several rigs' references are among them (say which to read).
     """
-    suffix = '/tvc/reference'
+    suffix = REFERENCE_TOPIC
     found = sorted(n[:-len(suffix)] for n in topic_names if n.endswith(suffix))
     if len(found) > 1:
         raise ValueError(f'it holds the topics of {len(found)} rigs ('

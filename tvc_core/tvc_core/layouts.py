@@ -18,16 +18,15 @@ from pathlib import Path
 from xml.dom import minidom
 import xml.etree.ElementTree as ET
 
-from .interface import controller_state_names, motor_joint, nozzle_joint, SIM_LOAD_NAMES
+from .interface import (controller_state_names, DIAGNOSTICS_TOPIC, motor_joint, nozzle_joint,
+                        SIM_LOAD_NAMES)
+from .interface import CONTROLLER_STATE_TOPIC as STATE, NOZZLE_STATES_TOPIC as NOZZLE
+from .interface import SIM_LOADS_TOPIC as LOADS, SIM_STATES_TOPIC as TRUTH
+from .interface import TORQUE_COMMAND_TOPIC as COMMAND
 from .params import CHANNEL_NAMES
 
 __all__ = ['foxglove_layout', 'plotjuggler_layout', 'plot_series', 'write_layouts']
 
-STATE = '/tvc/controller/state'
-NOZZLE = '/tvc/nozzle/joint_states'
-TRUTH = '/tvc/sim/joint_states'
-COMMAND = '/tvc/motor/torque_command'
-LOADS = '/tvc/sim/loads'
 COLORS = ('#1f77b4', '#d62728', '#2ca02c', '#ff7f0e')
 
 
@@ -97,11 +96,11 @@ def foxglove_layout() -> dict:
         columns.append(_split(ids, 'column'))
     diagnostics = ['DiagnosticSummary!tvc']
     config['DiagnosticSummary!tvc'] = {'minLevel': 0, 'pinnedIds': [], 'hardwareIdFilter': '',
-                                       'topicToRender': '/diagnostics', 'sortByLevel': True}
+                                       'topicToRender': DIAGNOSTICS_TOPIC, 'sortByLevel': True}
     for channel in CHANNEL_NAMES:
         for node in ('tvc_controller', 'tvc_plant'):
             panel = f'DiagnosticStatusPanel!{node}_{channel}'
-            config[panel] = {'topicToRender': '/diagnostics',
+            config[panel] = {'topicToRender': DIAGNOSTICS_TOPIC,
                              'selectedHardwareId': f'/{node}/{channel}',
                              'selectedName': f'{node}: {channel}', 'splitFraction': 0.5,
                              'numericPrecision': 4}

@@ -23,8 +23,10 @@ import numpy as np
 from .bag import (BagError, BagReader, BagWriter, joint_state_arrays_many, LOG_TIME_OFFSET_KEY,
                   open_bag)
 from .cdr import JointStateEncoder
-from .interface import (controller_state_names, motor_joint, nozzle_joint, REFERENCE_NAMES,
-                        rho_names, rig_namespace, SIM_LOAD_NAMES, topic)
+from .interface import (CONTROLLER_STATE_TOPIC, controller_state_names, motor_joint,
+                        MOTOR_STATES_TOPIC, nozzle_joint, NOZZLE_STATES_TOPIC, REFERENCE_NAMES,
+                        REFERENCE_TOPIC, rho_names, rig_namespace, SIM_LOAD_NAMES,
+                        SIM_LOADS_TOPIC, SIM_STATES_TOPIC, topic, TORQUE_COMMAND_TOPIC)
 from .controllers import INTERNAL_NAMES
 from .params import (ActuatorParams, ChannelConfig, CHANNEL_NAMES, differences,
                      PLANT_SECTIONS, ReferenceParams, SupervisorParams, to_mapping)
@@ -35,9 +37,8 @@ __all__ = ['write_run', 'read_run', 'RunData', 'channel_constants', 'plant_recor
            'CUSTOM_KEY']
 
 CUSTOM_KEY = 'tvc'
-SUITE_TOPICS = ('/tvc/motor/joint_states', '/tvc/nozzle/joint_states',
-                '/tvc/motor/torque_command', '/tvc/reference', '/tvc/controller/state',
-                '/tvc/sim/joint_states', '/tvc/sim/loads')
+SUITE_TOPICS = (MOTOR_STATES_TOPIC, NOZZLE_STATES_TOPIC, TORQUE_COMMAND_TOPIC, REFERENCE_TOPIC,
+                CONTROLLER_STATE_TOPIC, SIM_STATES_TOPIC, SIM_LOADS_TOPIC)
 
 
 def channel_constants(cfg: ChannelConfig, plant: ChannelConfig | None = None) -> dict:
@@ -103,13 +104,13 @@ def write_run(result: SimResult, bag_dir: str, configs: dict[str, ChannelConfig]
     ideal = all(configs[c].sensors.model == 'ideal' for c in names)
     motor_names = [motor_joint(c) for c in names]
     nozzle_names = [nozzle_joint(c) for c in names]
-    enc = {'/tvc/motor/joint_states': JointStateEncoder(motor_names),
-           '/tvc/nozzle/joint_states': JointStateEncoder(nozzle_names),
-           '/tvc/sim/joint_states': JointStateEncoder(
+    enc = {MOTOR_STATES_TOPIC: JointStateEncoder(motor_names),
+           NOZZLE_STATES_TOPIC: JointStateEncoder(nozzle_names),
+           SIM_STATES_TOPIC: JointStateEncoder(
                [j for c in names for j in (motor_joint(c), nozzle_joint(c))]),
-           '/tvc/motor/torque_command': JointStateEncoder(motor_names),
-           '/tvc/controller/state': JointStateEncoder(state_names),
-           '/tvc/sim/loads': JointStateEncoder(load_names)}
+           TORQUE_COMMAND_TOPIC: JointStateEncoder(motor_names),
+           CONTROLLER_STATE_TOPIC: JointStateEncoder(state_names),
+           SIM_LOADS_TOPIC: JointStateEncoder(load_names)}
     # per-sample rows, built with numpy, then packed message by message
     measured_m = np.column_stack([r.measured[:, 0] for r in runs])
     measured_n = np.column_stack([r.measured[:, 1] for r in runs])
@@ -133,7 +134,7 @@ def write_run(result: SimResult, bag_dir: str, configs: dict[str, ChannelConfig]
         for k in range(n):
             ns = k * period
             if k % ap_every == 0:
-                bag.write_message('/tvc/reference', {
+                bag.write_message(REFERENCE_TOPIC, {
                     'header': {'stamp': _stamp(ns), 'frame_id': ''},
                     'joint_names': nozzle_names,
                     'points': [{'positions': [r.ref[k, 0] for r in runs],
@@ -141,12 +142,12 @@ def write_run(result: SimResult, bag_dir: str, configs: dict[str, ChannelConfig]
                                 'accelerations': [r.ref[k, 2] for r in runs],
                                 'effort': [], 'time_from_start': {'sec': 0, 'nanosec': 0}}]},
                     log_time_ns=started_ns + ns, publish_time_ns=started_ns + ns)
-            rows = (('/tvc/motor/joint_states', (measured_m[k], rates_m[k] if ideal else ())),
-                    ('/tvc/nozzle/joint_states', (measured_n[k], rates_n[k] if ideal else ())),
-                    ('/tvc/sim/joint_states', (truth_pos[k], truth_vel[k], truth_eff[k])),
-                    ('/tvc/motor/torque_command', ((), (), commands[k])),
-                    ('/tvc/controller/state', (state_vals[k],)),
-                    ('/tvc/sim/loads', (load_vals[k],)))
+            rows = ((MOTOR_STATES_TOPIC, (measured_m[k], rates_m[k] if ideal else ())),
+                    (NOZZLE_STATES_TOPIC, (measured_n[k], rates_n[k] if ideal else ())),
+                    (SIM_STATES_TOPIC, (truth_pos[k], truth_vel[k], truth_eff[k])),
+                    (TORQUE_COMMAND_TOPIC, ((), (), commands[k])),
+                    (CONTROLLER_STATE_TOPIC, (state_vals[k],)),
+                    (SIM_LOADS_TOPIC, (load_vals[k],)))
             for name, arrays in rows:
                 bag.write(name, enc[name].encode(ns, *arrays), log_time_ns=started_ns + ns,
                           publish_time_ns=started_ns + ns)
@@ -291,25 +292,22 @@ def read_run(bag: str, namespace: str | None = None) -> RunData:
         if not isinstance(custom, dict):
             notes.append('custom_data tvc is not a JSON object; using defaults')
             custom = {}
-    truth = f'{ns}/tvc/sim/joint_states' in topics
-    base_topic = f'{ns}/tvc/sim/joint_states' if truth else f'{ns}/tvc/nozzle/joint_states'
+    reference = ns + REFERENCE_TOPIC
+    truth = ns + SIM_STATES_TOPIC in topics
+    base_topic = ns + (SIM_STATES_TOPIC if truth else NOZZLE_STATES_TOPIC)
     if base_topic not in topics:
-        raise BagError(f'{bag}: no message on {ns}/tvc/sim/joint_states or '
-                       f'{ns}/tvc/nozzle/joint_states'
+        raise BagError(f'{bag}: no message on {ns}{SIM_STATES_TOPIC} or '
+                       f'{ns}{NOZZLE_STATES_TOPIC}'
                        f'{cut}; nothing to report')
-    if f'{ns}/tvc/reference' not in topics:
-        raise BagError(f'{bag}: no message on {ns}/tvc/reference{cut}; nothing to compare '
-                       'against')
-    if types[f'{ns}/tvc/reference'] not in ('trajectory_msgs/msg/JointTrajectory',
-                                            'trajectory_msgs/JointTrajectory'):
-        raise BagError(f'{bag}: {ns}/tvc/reference is '
-                       f'{types[f"{ns}/tvc/reference"] or "of no type"}, '
+    if reference not in topics:
+        raise BagError(f'{bag}: no message on {reference}{cut}; nothing to compare against')
+    if types[reference] not in ('trajectory_msgs/msg/JointTrajectory',
+                                'trajectory_msgs/JointTrajectory'):
+        raise BagError(f'{bag}: {reference} is {types[reference] or "of no type"}, '
                        'not trajectory_msgs/msg/JointTrajectory')
     state_topics = [base_topic] + [
-        t for t in (f'{ns}/tvc/motor/joint_states', f'{ns}/tvc/nozzle/joint_states',
-                    f'{ns}/tvc/motor/torque_command', f'{ns}/tvc/controller/state',
-                    f'{ns}/tvc/sim/loads')
-        if t != base_topic]
+        ns + t for t in (MOTOR_STATES_TOPIC, NOZZLE_STATES_TOPIC, TORQUE_COMMAND_TOPIC,
+                         CONTROLLER_STATE_TOPIC, SIM_LOADS_TOPIC) if ns + t != base_topic]
     arrays = joint_state_arrays_many(reader, state_topics)
     undecodable = [(t, reader.schema_problem(t)) for t in state_topics if t in topics]
     undecodable = [(t, why) for t, why in undecodable if why]
@@ -339,8 +337,8 @@ def read_run(bag: str, namespace: str | None = None) -> RunData:
     except (TypeError, ValueError, OverflowError):
         raise BagError(f'{bag}: custom_data tvc has an epoch_ns or duration_s that is not a '
                        'finite number') from None
-    refs = _reference_series(reader, g_ns, channels, constants, notes, f'{ns}/tvc/reference')
-    state = arrays.get(f'{ns}/tvc/controller/state')
+    refs = _reference_series(reader, g_ns, channels, constants, notes, reference)
+    state = arrays.get(ns + CONTROLLER_STATE_TOPIC)
     if state is not None:
         # the reference the controller followed at each sample, where it says so
         for c in channels:
@@ -368,10 +366,10 @@ def read_run(bag: str, namespace: str | None = None) -> RunData:
                      '; its specification is not met')
     t = (grid - epoch) * 1e-9 if epoch else (grid - grid[0]) * 1e-9
 
-    motor = arrays.get(f'{ns}/tvc/motor/joint_states')
-    nozzle = arrays.get(f'{ns}/tvc/nozzle/joint_states')
-    command = arrays.get(f'{ns}/tvc/motor/torque_command')
-    loads = arrays.get(f'{ns}/tvc/sim/loads')
+    motor = arrays.get(ns + MOTOR_STATES_TOPIC)
+    nozzle = arrays.get(ns + NOZZLE_STATES_TOPIC)
+    command = arrays.get(ns + TORQUE_COMMAND_TOPIC)
+    loads = arrays.get(ns + SIM_LOADS_TOPIC)
     runs = {}
     for c in channels:
         k = constants.get(c, {})
@@ -410,7 +408,7 @@ def read_run(bag: str, namespace: str | None = None) -> RunData:
         applied = lv[:, 0] if loads is not None else cmd
         if loads is not None and np.any(np.isnan(applied)):
             notes.append(f'{c}: {int(np.sum(np.isnan(applied)))} samples without '
-                         f'{ns}/tvc/sim/loads')
+                         f'{ns}{SIM_LOADS_TOPIC}')
         act = ActuatorParams()
         kt = k.get('torque_constant_nm_per_a', act.torque_constant_nm_per_a)
         runs[c] = ChannelRun(

@@ -35,7 +35,10 @@ from sensor_msgs.msg import JointState
 
 from tvc_core.cdr import encode_clock, JointStateEncoder
 from tvc_core.drive import Drive
-from tvc_core.interface import motor_joint, nozzle_joint, SIM_LOAD_NAMES
+from tvc_core.interface import (CLOCK_TOPIC, CONTROLLER_STATE_TOPIC, DIAGNOSTICS_TOPIC,
+                                motor_joint, MOTOR_STATES_TOPIC, nozzle_joint,
+                                NOZZLE_STATES_TOPIC, REFERENCE_TOPIC, relative, SIM_LOAD_NAMES,
+                                SIM_LOADS_TOPIC, SIM_STATES_TOPIC, TORQUE_COMMAND_TOPIC)
 from tvc_core.params import CHANNEL_NAMES, DriveParams, InputParams
 from tvc_core.scenarios import scenario
 from tvc_core.sensors import sensor_seeds
@@ -50,8 +53,7 @@ from tvc_ros.runner import main_for
 
 __all__ = ['PlantNode', 'main']
 
-LOOP_TOPICS = ('tvc/motor/joint_states', 'tvc/nozzle/joint_states', 'tvc/sim/joint_states',
-               'tvc/sim/loads')
+LOOP_TOPICS = (MOTOR_STATES_TOPIC, NOZZLE_STATES_TOPIC, SIM_STATES_TOPIC, SIM_LOADS_TOPIC)
 
 
 class PlantNode(TvcNode):
@@ -111,11 +113,12 @@ class PlantNode(TvcNode):
         truth = [j for ch in CHANNEL_NAMES for j in (motor_joint(ch), nozzle_joint(ch))]
         self.encoders = [JointStateEncoder(names, self.token)
                          for names in (motors, nozzles, truth, SIM_LOAD_NAMES)]
-        self.pubs = [self.create_publisher(JointState, t, loop_topic_qos('/' + t, self.lockstep))
+        self.pubs = [self.create_publisher(JointState, relative(t),
+                                           loop_topic_qos(t, self.lockstep))
                      for t in LOOP_TOPICS]
-        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics',
-                                              topic_qos('/diagnostics'))
-        cmd_qos = loop_topic_qos('/tvc/motor/torque_command', self.lockstep)
+        self.pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC,
+                                              topic_qos(DIAGNOSTICS_TOPIC))
+        cmd_qos = loop_topic_qos(TORQUE_COMMAND_TOPIC, self.lockstep)
         self.stats = LoopStats(self.period_s)
         self.published = 0
         self.caught_up = 0            # realtime: samples taken late, to keep up
@@ -123,10 +126,10 @@ class PlantNode(TvcNode):
         self.step_index = 0
         self.retransmissions = 0      # lockstep: sensor samples republished for lack of answer
         if self.lockstep:             # each command releases one step
-            self.create_subscription(JointState, 'tvc/motor/torque_command',
+            self.create_subscription(JointState, relative(TORQUE_COMMAND_TOPIC),
                                      self._on_lockstep_command, cmd_qos, raw=True)
-            self.pub_clock = self.create_publisher(ClockMsg, '/clock',
-                                                   loop_topic_qos('/clock', True))
+            self.pub_clock = self.create_publisher(ClockMsg, CLOCK_TOPIC,
+                                                   loop_topic_qos(CLOCK_TOPIC, True))
             last = (round(self.duration_s * 1e9) // self.period_ns if self.duration_s
                     else None)
             self.lockstep_schedule = LockstepSchedule(self.period_ns, last)
@@ -138,7 +141,7 @@ class PlantNode(TvcNode):
             self.create_timer(0.05, self._lockstep_supervise, clock=self.steady)
         else:                         # the drive reads its newest set-points at every tick
             self.poller = Poller(self)
-            self.poll_cmd = self.poller.subscribe(JointState, 'tvc/motor/torque_command',
+            self.poll_cmd = self.poller.subscribe(JointState, relative(TORQUE_COMMAND_TOPIC),
                                                   cmd_qos, raw=True)
             now = time.time_ns()
             self.epoch_ns = self.epoch_ns or now
@@ -228,9 +231,9 @@ class PlantNode(TvcNode):
         wanted = list(zip(self.pubs, (n, n, n - 1, n - 1))) + [(self.pub_clock, n)]
         missing = [f'{p.topic_name} has {p.get_subscription_count()}/{k} subscribers'
                    for p, k in wanted if p.get_subscription_count() < k]
-        for name, pubs, subs in (('tvc/motor/torque_command', 1, n),
-                                 ('tvc/controller/state', 1, n - 1), ('tvc/reference', 1, n)):
-            name = self.resolve_topic_name(name)
+        for name, pubs, subs in ((TORQUE_COMMAND_TOPIC, 1, n), (CONTROLLER_STATE_TOPIC, 1, n - 1),
+                                 (REFERENCE_TOPIC, 1, n)):
+            name = self.resolve_topic_name(relative(name))
             have_p, have_s = self.count_publishers(name), self.count_subscribers(name)
             if have_p < pubs or have_s < subs:
                 missing.append(f'{name} has {have_p}/{pubs} publishers, {have_s}/{subs} '
