@@ -5,13 +5,13 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Callable, NamedTuple
 
 import numpy as np
 
-__all__ = ['LoopStats', 'CycleSchedule', 'LockstepSchedule', 'Stall', 'late_sends', 'send_gaps',
-           'next_cycle_ns', 'sleep_until_ns', 'summary', 'realtime_priority', 'PUBLISH',
-           'INTEGRATE', 'DONE', 'cpu_steal_ticks', 'StealRecord']
+__all__ = ['LoopStats', 'CycleSchedule', 'TickPlan', 'LockstepSchedule', 'Stall', 'late_sends',
+           'send_gaps', 'next_cycle_ns', 'sleep_until_ns', 'summary', 'realtime_priority',
+           'PUBLISH', 'INTEGRATE', 'DONE', 'cpu_steal_ticks', 'StealRecord']
 
 
 def summary(values_s, scale: float = 1e6) -> dict:
@@ -114,6 +114,13 @@ def sleep_until_ns(target_ns: int, spin_s: float = 0.0005) -> int:
     return now
 
 
+class TickPlan(NamedTuple):
+    """What a loop on the wall clock's cycle does at one tick (:meth:`CycleSchedule.plan`)."""
+
+    unseen: int     # samples that pass with the torque off, neither measured nor commanded
+    taken: int      # samples to take after them, each at its due time (0: the tick came early)
+
+
 class CycleSchedule:
     """The samples a loop that samples at fixed instants owes the wall clock.
 
@@ -130,6 +137,18 @@ class CycleSchedule:
     def owed(self, now_ns: int) -> int:
         """Samples due by ``now_ns`` not taken yet (0 when the tick came early)."""
         return max(0, (now_ns - self.first_ns) // self.period_ns + 1 - self.next_index)
+
+    def plan(self, now_ns: int, stall_periods: int) -> TickPlan:
+        """What a tick at ``now_ns`` does with the samples it owes: takes them all, the late
+        ones to catch up; or, when ``stall_periods`` or more of them are late, it stalled:
+        those pass unseen with the torque off (a drive does not replay what it missed) and
+        only the sample due now is taken."""
+        owed = self.owed(now_ns)
+        if owed < 1:
+            return TickPlan(0, 0)
+        if owed - 1 >= stall_periods:
+            return TickPlan(owed - 1, 1)
+        return TickPlan(0, owed)
 
     def stamp(self) -> int:
         """Due time of the next sample to take."""
