@@ -443,6 +443,23 @@ def _observer_update(lw, obs, pending, head, measured, load):
 
 
 @_jit
+def _sample(s, x, noise):
+    """ChannelSensors.sample: the encoder's and the transducer's angles of the state ``x``
+    (``noise``: the transducer's next unit normal draw); returns (motor, nozzle)."""
+    x0, x2 = x[0], x[2]
+    if s.has_errors:
+        x0 = x[0] + s.encoder_offset_motor_rad
+        x2 = s.transducer_gain * x[2] + s.transducer_offset_rad
+    if s.ideal:
+        return x0, x2
+    y_motor = math.floor(x0 / s.count_rad) * s.count_rad
+    v = x2 + s.noise_rad * noise
+    code = math.floor((v + s.full_scale_rad) / s.lsb_rad + 0.5)
+    code = 0.0 if code < 0 else (s.codes - 1.0 if code >= s.codes else code)
+    return y_motor, code * s.lsb_rad - s.full_scale_rad
+
+
+@_jit
 def _loop(n, step_ns, x0, phi, gam, p, s, noise, lw, centres, refs, rows, internals, adaptive,
           col, ic):
     """sim._run_channels for one channel (SimulatedChannel.measure/advance, the
@@ -489,23 +506,11 @@ def _loop(n, step_ns, x0, phi, gam, p, s, noise, lw, centres, refs, rows, intern
     nan = math.nan
     for k in range(n):
         t = k * step_ns * 1e-9
-        # SimulatedChannel.measure -> ChannelSensors.sample
+        # SimulatedChannel.measure: a new sample, or the last one held
         if k == 0 or k % p.sensor_every == 0:
             y_stamp = k * p.period_ns * 1e-9
-            x0, x2 = x[0], x[2]
-            if s.has_errors:
-                x0 = x[0] + s.encoder_offset_motor_rad
-                x2 = s.transducer_gain * x[2] + s.transducer_offset_rad
-            if s.ideal:
-                y_motor = x0
-                y_nozzle = x2
-            else:
-                y_motor = math.floor(x0 / s.count_rad) * s.count_rad
-                v = x2 + s.noise_rad * noise[noise_i]
-                noise_i += 1
-                code = math.floor((v + s.full_scale_rad) / s.lsb_rad + 0.5)
-                code = 0.0 if code < 0 else (s.codes - 1.0 if code >= s.codes else code)
-                y_nozzle = code * s.lsb_rad - s.full_scale_rad
+            y_motor, y_nozzle = _sample(s, x, 0.0 if s.ideal else noise[noise_i])
+            noise_i += 0 if s.ideal else 1
         x_row0, x_row1, x_row2, x_row3 = x[0], x[1], x[2], x[3]
         # SensorSupervisor.check
         if not (math.isfinite(y_motor) and math.isfinite(y_nozzle)):
@@ -601,32 +606,19 @@ def _loop(n, step_ns, x0, phi, gam, p, s, noise, lw, centres, refs, rows, intern
                                             + p.dist_phase)
         applied = _plant_step(p, phi, gam, x, applied, w, stop_state, new, trial, stack)
         row = rows[k]
-        row[col.t_s] = t
-        row[col.ref_angle_rad] = ref_angle
-        row[col.ref_rate_rad_s] = ref_rate
-        row[col.ref_accel_rad_s2] = ref_acc
-        row[col.motor_angle_rad] = x_row0
-        row[col.motor_rate_rad_s] = x_row1
-        row[col.nozzle_angle_rad] = x_row2
-        row[col.nozzle_rate_rad_s] = x_row3
-        row[col.measured_motor_angle_rad] = y_motor
-        row[col.measured_nozzle_angle_rad] = y_nozzle
-        row[col.command_nm] = u
-        row[col.applied_nm] = applied
-        row[col.disturbance_nm] = w
+        row[col.t_s], row[col.command_nm], row[col.applied_nm] = t, u, applied
+        row[col.ref_angle_rad], row[col.ref_rate_rad_s] = ref_angle, ref_rate
+        row[col.ref_accel_rad_s2], row[col.disturbance_nm] = ref_acc, w
+        row[col.motor_angle_rad], row[col.motor_rate_rad_s] = x_row0, x_row1
+        row[col.nozzle_angle_rad], row[col.nozzle_rate_rad_s] = x_row2, x_row3
+        row[col.measured_motor_angle_rad], row[col.measured_nozzle_angle_rad] = y_motor, y_nozzle
         row[col.at_stop] = float(stop_state[0])
         ins = internals[k]
-        ins[ic.error_rad] = i0
-        ins[ic.error_m] = i1
-        ins[ic.sliding_variable_m_s] = i2
-        ins[ic.friction_estimate_nm] = i3
-        ins[ic.gamma1_nm] = i4
-        ins[ic.motor_angle_est_rad] = th_m
-        ins[ic.motor_rate_est_rad_s] = w_m
-        ins[ic.nozzle_angle_est_rad] = th_n
-        ins[ic.nozzle_rate_est_rad_s] = w_n
-        ins[ic.deflection_est_m] = deflection
-        ins[ic.torque_unsaturated_nm] = u_raw
+        ins[ic.error_rad], ins[ic.error_m], ins[ic.sliding_variable_m_s] = i0, i1, i2
+        ins[ic.friction_estimate_nm], ins[ic.gamma1_nm] = i3, i4
+        ins[ic.motor_angle_est_rad], ins[ic.motor_rate_est_rad_s] = th_m, w_m
+        ins[ic.nozzle_angle_est_rad], ins[ic.nozzle_rate_est_rad_s] = th_n, w_n
+        ins[ic.deflection_est_m], ins[ic.torque_unsaturated_nm] = deflection, u_raw
         if adaptive.shape[1]:
             adaptive[k, :] = rho
         if not math.isfinite(x[0] + x[1] + x[2] + x[3]):
