@@ -25,6 +25,20 @@ def test_help():
         assert flag in sim.stdout
 
 
+def test_the_installed_verbs_are_listed_and_a_verb_asked_for_loads_alone():
+    """tvc --help lists every verb of the tvc.verbs entry points; the parser of ``tvc campaign
+    ...`` imports tvc_campaign's verb and none of the other packages."""
+    top = tvc('--help')
+    for verb in ('campaign', 'hil', 'replay', 'record', 'params', 'view', 'conformance'):
+        assert verb in top.stdout
+    loaded = subprocess.run([sys.executable, '-c', 'import sys\nfrom tvc_core.cli import '
+                             'build_parser\nbuild_parser(verb="campaign")\n'
+                             'print(sorted({m.split(".")[0] for m in sys.modules '
+                             'if m.startswith("tvc_")}))'],
+                            capture_output=True, text=True, timeout=120)
+    assert loaded.stdout.strip() == "['tvc_campaign', 'tvc_core']", loaded.stderr
+
+
 @pytest.mark.parametrize('scenario', ['step', 'sine'])
 def test_json_is_exactly_one_object_with_the_metrics(scenario):
     proc = tvc('sim', '--scenario', scenario, '--json', '--duration', '1.0')

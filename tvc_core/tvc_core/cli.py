@@ -284,10 +284,10 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f'{self.prog}: error: {message} (see {self.prog} --help)\n')
 
 
-def build_parser(entry_points: bool = True) -> argparse.ArgumentParser:
+def build_parser(entry_points: bool = True, verb: str | None = None) -> argparse.ArgumentParser:
     """The ``tvc`` parser with the built-in verbs and, if ``entry_points``, those of the
-    installed packages (``tvc.verbs``: importing them and what they import is start-up time a
-    built-in verb need not pay)."""
+    installed packages (``tvc.verbs``): only ``verb``'s when it is one of them (importing the
+    others and what they import is start-up time the verb asked for need not pay)."""
     parser = _Parser(
         prog='tvc', description='tvc-hil: thrust-vector-control actuator hardware-in-the-loop '
         'suite. Each verb has its own --help.')
@@ -300,7 +300,10 @@ def build_parser(entry_points: bool = True) -> argparse.ArgumentParser:
     if not entry_points:
         return parser
     from importlib import metadata
-    for ep in sorted(metadata.entry_points(group='tvc.verbs'), key=lambda e: e.name):
+    installed = sorted(metadata.entry_points(group='tvc.verbs'), key=lambda e: e.name)
+    if any(ep.name == verb for ep in installed):
+        installed = [ep for ep in installed if ep.name == verb]
+    for ep in installed:
         if ep.name in registered:
             continue
         try:
@@ -314,7 +317,7 @@ def build_parser(entry_points: bool = True) -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     verb = next((a for a in argv if not a.startswith('-')), None)
-    parser = build_parser(entry_points=verb not in _BUILTIN)
+    parser = build_parser(entry_points=verb not in _BUILTIN, verb=verb)
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
