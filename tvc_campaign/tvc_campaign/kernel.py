@@ -503,7 +503,6 @@ def _loop(n, step_ns, x0, phi, gam, p, s, noise, lw, centres, refs, rows, intern
     sup_offset = 0.0
     identical = 0
     lim = lw.torque_limit_nm
-    nan = math.nan
     for k in range(n):
         t = k * step_ns * 1e-9
         # SimulatedChannel.measure: a new sample, or the last one held
@@ -534,6 +533,7 @@ def _loop(n, step_ns, x0, phi, gam, p, s, noise, lw, centres, refs, rows, intern
         sup_has_last = True
         last_stamp, last_motor, last_nozzle = y_stamp, y_motor, y_nozzle
         ref_angle, ref_rate, ref_acc = refs[k, 0], refs[k, 1], refs[k, 2]
+        ins = internals[k]
         # the law: deflection filter, observer
         H, Hm = lw.H, lw.Hm
         defl = H * y_nozzle - Hm * y_motor
@@ -570,7 +570,9 @@ def _loop(n, step_ns, x0, phi, gam, p, s, noise, lw, centres, refs, rows, intern
                     gb = lw.gamma1_bound_nm
                     g1 = gamma1 + lw.gamma1_step * s_a
                     gamma1 = gb if g1 > gb else (-gb if g1 < -gb else g1)
-            i0, i1, i2, i3, i4 = ref_angle - th_n, e, sv, f_hat, gamma1
+            ins[ic.error_rad], ins[ic.error_m] = ref_angle - th_n, e
+            ins[ic.sliding_variable_m_s], ins[ic.friction_estimate_nm] = sv, f_hat
+            ins[ic.gamma1_nm] = gamma1
         else:                             # PidController.update
             _observer_update(lw, obs, obs_pending, obs_head, y_motor, 0.0)
             th_m, w_m = obs[0], obs[1]
@@ -585,7 +587,7 @@ def _loop(n, step_ns, x0, phi, gam, p, s, noise, lw, centres, refs, rows, intern
                 il = lw.integral_limit_nm
                 i = integral + lw.T * lw.ki * e
                 integral = il if i > il else (-il if i < -il else i)
-            i0, i1, i2, i3, i4 = e, H * e, nan, nan, nan
+            ins[ic.error_rad], ins[ic.error_m] = e, H * e     # the SMC's own stay NaN
         # MotorObserver.command
         obs_pending[obs_head] = u
         obs_head = (obs_head + 1) % lw.observer_delay
@@ -613,9 +615,6 @@ def _loop(n, step_ns, x0, phi, gam, p, s, noise, lw, centres, refs, rows, intern
         row[col.nozzle_angle_rad], row[col.nozzle_rate_rad_s] = x_row2, x_row3
         row[col.measured_motor_angle_rad], row[col.measured_nozzle_angle_rad] = y_motor, y_nozzle
         row[col.at_stop] = float(stop_state[0])
-        ins = internals[k]
-        ins[ic.error_rad], ins[ic.error_m], ins[ic.sliding_variable_m_s] = i0, i1, i2
-        ins[ic.friction_estimate_nm], ins[ic.gamma1_nm] = i3, i4
         ins[ic.motor_angle_est_rad], ins[ic.motor_rate_est_rad_s] = th_m, w_m
         ins[ic.nozzle_angle_est_rad], ins[ic.nozzle_rate_est_rad_s] = th_n, w_n
         ins[ic.deflection_est_m], ins[ic.torque_unsaturated_nm] = deflection, u_raw
