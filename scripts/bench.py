@@ -253,7 +253,7 @@ def canopen(duration: float) -> dict:
 def ros(duration: float, lockstep_runs: int = 3, drive: str = 'plant') -> dict:
     """Realtime (and, with the plant, ``lockstep_runs`` lockstep) ``tvc hil`` runs of the
     robust scenario; per clock mode, a list of one entry per run."""
-    from tvc_bringup.hil import STARTUP_S
+    from tvc_bringup.hil_options import STARTUP_S
     out = {}
     clocks = ['realtime'] + (['lockstep'] * lockstep_runs if drive == 'plant' else [])
     node = 'plant' if drive == 'plant' else 'canopen_driver'
@@ -336,12 +336,14 @@ def campaign(runs: int, scaling_runs: int, repeats: int) -> dict:
     LocalCluster on 127.0.0.1)."""
     import dataclasses
     import shutil
-    from tvc_core.campaign import _one_blas_thread, draw, load_spec, run_campaign
-    from tvc_core.kernel import simulate_compiled
+    from tvc_campaign.campaign import run_campaign
+    from tvc_campaign.runs import one_blas_thread
+    from tvc_campaign.spec import draw, load_spec
+    from tvc_campaign.kernel import simulate_compiled
     from tvc_core.params import apply_overrides, PLANT_SECTIONS
     from tvc_core.scenarios import scenario
     from tvc_core.sim import simulate
-    _one_blas_thread()
+    one_blas_thread()
     spec_path = os.path.join(os.path.dirname(__file__), '..', 'campaigns',
                              'robust-dispersion.yaml')
     spec = dataclasses.replace(load_spec(spec_path), controllers=('smc',))
@@ -393,7 +395,7 @@ def campaign(runs: int, scaling_runs: int, repeats: int) -> dict:
                              progress=False, figures=False)
             scaling[f'local_{workers}'] = s['campaign']['runs_per_s']
         from distributed import Client, LocalCluster
-        from tvc_core.kernel import warm_up
+        from tvc_campaign.kernel import warm_up
         for workers in (1, 2):
             with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                               host='127.0.0.1', dashboard_address='127.0.0.1:0',

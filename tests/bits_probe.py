@@ -66,8 +66,9 @@ def table_digest(rows: list[dict]) -> str:
 def probe() -> dict[str, str]:
     from results_table import measure, ROWS
     from test_golden import replayed_commands
-    from tvc_core.campaign import draw, load_spec, run_batch
-    from tvc_core.kernel import simulate_compiled
+    from tvc_campaign.kernel import simulate_compiled
+    from tvc_campaign.runs import run_batch
+    from tvc_campaign.spec import draw, load_spec
     from tvc_core.params import apply_plant_overrides_file
     from tvc_core.scenarios import scenario
     from tvc_core.sim import simulate

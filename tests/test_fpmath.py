@@ -100,7 +100,7 @@ def test_numba_compiles_the_same_bits():
     (0.0, 1.0, 0.0, 4.0),                     # one-sided
 ])
 def test_truncated_normal_draws_follow_the_truncated_normal(mean, sd, lo, hi):
-    from tvc_core.campaign import truncated_normal
+    from tvc_campaign.distributions import truncated_normal
     rng = np.random.default_rng(7)
     xs = np.array([truncated_normal(rng, mean, sd, lo, hi) for _ in range(4000)])
     assert np.all((xs >= lo) & (xs <= hi))

@@ -60,6 +60,7 @@ def test_colcon_workspace_has_the_ros2_run_layout(colcon_workspace):
     install = colcon_workspace
     for pkg, exe in PACKAGES.items():
         assert (install / pkg / 'lib' / pkg / exe).is_file(), (pkg, exe)
+    for pkg in (*PACKAGES, 'tvc_ros', 'tvc_campaign'):
         assert (install / pkg / 'share' / pkg / 'package.xml').is_file()
         assert (install / pkg / 'share' / 'ament_index' / 'resource_index' / 'packages'
                 / pkg).is_file()
@@ -187,7 +188,8 @@ def test_replay_into_a_fresh_controller_reproduces_the_commands(lockstep, tmp_pa
     """Golden log through ROS: replay the sensor and reference topics into a new lockstep
     controller node and record what it commands."""
     out, _ = lockstep
-    from tvc_bringup.hil import Bringup, node_parameters
+    from tvc_bringup.processes import Bringup
+    from tvc_bringup.rig import node_parameters
     b = Bringup(str(tmp_path / 'replay'))
     channels = scenario('robust').channels
     try:

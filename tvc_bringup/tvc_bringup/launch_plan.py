@@ -33,7 +33,8 @@ from tvc_core.scenarios import scenario
 from tvc_core.timing import next_cycle_ns
 
 from .cli import CONFIG_FILES, CONFIG_SCENARIO
-from .hil import PARAMETER_FILE_KEY, ros_namespace, STARTUP_S
+from .hil_options import ros_namespace, STARTUP_S
+from .rig import PARAMETER_FILE_KEY
 
 __all__ = ['Argument', 'ARGUMENTS', 'NodeLaunch', 'RigPlan', 'plan_rig', 'RigSupervisor',
            'Step', 'ROSBAG2']

@@ -23,10 +23,11 @@ from __future__ import annotations
 
 import math
 from operator import mul
+from typing import NamedTuple
 
 from .fpmath import exp, LN2
 
-__all__ = ['FuzzyFriction', 'memberships', 'ratio_steps']
+__all__ = ['FuzzyFriction', 'FuzzyConstants', 'memberships', 'ratio_steps']
 
 
 def ratio_steps(sets: int) -> tuple[float, ...]:
@@ -60,6 +61,18 @@ def memberships(u: float, steps: tuple[float, ...]) -> list[float]:
         left.append(m)
     left.reverse()
     return left + right
+
+
+class FuzzyConstants(NamedTuple):
+    """What :meth:`FuzzyFriction.evaluate` and :meth:`FuzzyFriction.adapt` read besides rho and
+    the ratio steps, for the compiled mirror of them (tvc_campaign.kernel)."""
+
+    sets: int                   # M
+    range1: float               # the inputs are clipped to +- these: angle [rad], rate [rad/s]
+    range2: float
+    inv_spacing1: float         # 1 / the spacing of each input's centres
+    inv_spacing2: float
+    friction_bound_nm: float    # the projection bound of rho
 
 
 class FuzzyFriction:
@@ -127,3 +140,9 @@ class FuzzyFriction:
     def parameters(self) -> list[float]:
         """rho flattened row by row (l1 major); a new list after every change, never mutated."""
         return self.rho
+
+    def kernel_constants(self) -> FuzzyConstants:
+        """The constants :meth:`evaluate` and :meth:`adapt` read (with :attr:`steps`)."""
+        return FuzzyConstants(sets=self.sets, range1=self.ranges[0], range2=self.ranges[1],
+                              inv_spacing1=self.inv_spacing[0],
+                              inv_spacing2=self.inv_spacing[1], friction_bound_nm=self.bound)

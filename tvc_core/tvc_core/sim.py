@@ -18,7 +18,7 @@ from array import array
 import time as _time
 import warnings
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Callable, NamedTuple
 
 import numpy as np
 
@@ -31,8 +31,8 @@ from .reference import Profile
 from .sensors import ChannelSensors, sensor_seeds
 from .supervision import SupervisedController
 
-__all__ = ['ChannelRun', 'SimResult', 'simulate', 'SimulatedChannel', 'decimation', 'period_ns',
-           'HISTORY_COLUMNS']
+__all__ = ['ChannelRun', 'SimResult', 'simulate', 'SimulatedChannel', 'ChannelStepConstants',
+           'decimation', 'period_ns', 'HISTORY_COLUMNS', 'can_fork']
 
 
 def period_ns(period_s: float) -> int:
@@ -56,6 +56,20 @@ def decimation(loop_rate_hz: float, rate_hz: float, what: str) -> int:
         raise ParameterError(f'{what} = {rate_hz:g} Hz: must be an integer multiple or '
                              f'divisor of the loop rate {loop_rate_hz:g} Hz')
     return int(round(ratio))
+
+
+class ChannelStepConstants(NamedTuple):
+    """What :meth:`SimulatedChannel.measure` and :meth:`SimulatedChannel.advance` read besides
+    the plant and the sensors, for the compiled mirror of them (tvc_campaign.kernel)."""
+
+    period_ns: int
+    delay: int              # commands queued ahead of the one the plant applies
+    sensor_every: int       # loop samples per sensor sample
+    dist_amplitude: float   # the disturbance w(t) (DisturbanceParams)
+    dist_frequency: float
+    dist_phase: float
+    dist_start: float
+    dist_end: float
 
 
 class SimulatedChannel:
@@ -125,6 +139,14 @@ class SimulatedChannel:
         plant = self.plant
         return (applied, plant.transmitted_torque_nm(x), plant.friction_nm(x),
                 self.disturbance_nm, float(plant.at_stop))
+
+    def kernel_constants(self) -> ChannelStepConstants:
+        """The constants of the channel's timing, delay line and disturbance, now."""
+        d = self.cfg.disturbance
+        return ChannelStepConstants(
+            period_ns=self.period_ns, delay=len(self.pending), sensor_every=self.sensor_every,
+            dist_amplitude=d.amplitude_nm, dist_frequency=d.frequency_hz, dist_phase=d.phase_rad,
+            dist_start=d.start_s, dist_end=d.end_s)
 
     def status(self, name: str, hardware_id: str, steps: int) -> DiagnosticRecord:
         """The channel's health: ERROR while the nozzle rests on a hard stop."""
@@ -221,7 +243,7 @@ def simulate(configs: dict[str, ChannelConfig], *, controller: str = 'smc',
         Another form of the loop: ``stepper(setups, n, T, ap_every, record_adaptive)``
         returns the results of the channels it stepped and ``{channel: engine}``; the
         channels it leaves ('scalar') run the loop of this module. None: this module's loop
-        for all (what the nodes run). :func:`tvc_core.kernel.simulate_compiled` passes the
+        for all (what the nodes run). :func:`tvc_campaign.kernel.simulate_compiled` passes the
         compiled loop here; ``meta['engine']`` says which loop ran each channel.
     controller : str
         One of :data:`tvc_core.controllers.CONTROLLER_KINDS`.
@@ -292,7 +314,7 @@ def simulate(configs: dict[str, ChannelConfig], *, controller: str = 'smc',
             results.append(_run_channels(scalar, n, T, ap_every, record_adaptive))
     else:
         groups = [channel_setups[i::jobs] for i in range(min(jobs, len(names)))]
-        if len(groups) > 1 and not _can_fork():
+        if len(groups) > 1 and not can_fork():
             groups = [channel_setups]
         results = _run_groups(groups, n, T, ap_every, record_adaptive)
         engines = {name: 'scalar' for name in names}
@@ -351,7 +373,7 @@ def simulate(configs: dict[str, ChannelConfig], *, controller: str = 'smc',
                            'engine': engines})
 
 
-def _can_fork() -> bool:
+def can_fork() -> bool:
     """Whether a fork now is safe: a platform with fork and no other Python thread alive
     (a forked child keeps only the calling thread; locks held by others would stay held)."""
     import multiprocessing
