@@ -301,12 +301,12 @@ def test_realtime_keeps_rate_and_meets_the_specification(realtime):
                   f'{report["spec_met"]}, {drops} messages lost, faults {faults}); {timing}')
     # the loops ran at their rate whenever they ran: the controller's timer skips the periods
     # the machine did not run it (gaps of 2-5 ms too, under load), so the rate is judged over
-    # the time it ran, the idle part of every gap longer than 1.5 periods taken out
+    # the time it ran, every period a gap skipped taken out
     sent = np.sort([m.publish_time_ns for m in BagReader(str(out)).messages(TORQUE_COMMAND_TOPIC)
                     if epoch <= m.publish_time_ns <= end])
-    gaps_s = np.diff(sent) * 1e-9
-    idle_s = float(np.sum(gaps_s[gaps_s > 1.5e-3] - 1e-3))
-    assert abs(len(sent) / (duration - idle_s) - 1000.0) < 10.0, (len(sent), idle_s, timing)
+    skipped = int(np.sum(np.maximum(np.round(np.diff(sent) * 1e-6) - 1.0, 0.0)))
+    ran_s = (sent[-1] - sent[0]) * 1e-9 - skipped * 1e-3
+    assert abs((len(sent) - 1) / ran_s - 1000.0) < 10.0, (len(sent), skipped, timing)
     bounds = {key: bound for key, _, bound in SPECS['robust']}
     run = read_run(str(out))
     for ch, r in run.channels.items():
