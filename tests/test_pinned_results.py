@@ -28,7 +28,10 @@ ABS = {'settling_time_s': 2e-3, 'overshoot_pct': 2e-3, 'steady_state_error_pct':
        'max_abs_error_deg': 1e-5, 'rms_error_deg': 1e-5, 'rms_error_after_2s_deg': 1e-5,
        'peak_torque_nm': 1e-3, 'peak_current_a': 1e-2, 'chattering': 5e-3,
        'friction_error_rms_nm': 1e-2, 'max_abs_nozzle_deg': 1e-5, 'saturated_pct': 0.0,
-       'peak_unsaturated_torque_nm': 1e-3}
+       'peak_unsaturated_torque_nm': 1e-3, 'response_time_5pct_s': 2e-3,
+       'rise_time_90pct_s': 2e-3, 'hold_nozzle_p2p_deg': 1e-5, 'hold_torque_p2p_nm': 1e-3,
+       'hunting_amplitude_deg': 1e-5, 'hunting_period_s': 1e-2, 'reversal_peak_error_deg': 1e-5,
+       'rms_error_away_from_reversals_deg': 1e-5}
 
 
 @pytest.mark.parametrize('row', list(PINS['rows']))

@@ -43,6 +43,8 @@ def command(spec: CampaignSpec, controller: str, noise_seed: int, plant_file: st
         parts += ['--duration', repr(spec.duration_s)]
     if params_file:
         parts += ['--params', params_file]
+    for key, op, bound in spec.spec_lines:
+        parts += ['--spec-line', f'{key} {op} {bound:g}']
     parts += ['--plant-params', plant_file, '--json']
     return ' '.join(shlex.quote(p) for p in parts)
 
@@ -62,7 +64,7 @@ def run_one(spec: CampaignSpec, run: int, controller: str, engine: str = 'compil
                       duration_s=spec.run_duration_s, seed=noise_seed,
                       literal_gains=scenario(spec.scenario).literal_gains,
                       scenario=spec.scenario, record_adaptive=False)
-    obj = report_object({}, result.channels, spec.scenario)
+    obj = report_object({}, result.channels, spec.scenario, spec.spec_lines)
     engines = set(result.meta['engine'].values())
     row = {'run': run, 'controller': controller, 'noise_seed': noise_seed,
            'engine': engines.pop() if len(engines) == 1 else 'mixed',

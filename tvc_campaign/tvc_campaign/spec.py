@@ -20,7 +20,12 @@ runs, a seed, and distributions in the sections and keys of a ``--plant-params``
           extra_delay_samples: {choice: [0, 1]}
 
 The distributions are those of :mod:`tvc_campaign.distributions`. Optional keys:
-``duration_s``, ``sensors`` ('realistic' or 'ideal').
+``duration_s``, ``sensors`` ('realistic' or 'ideal'), ``spec`` (lines to judge each run on
+besides the scenario's, ``"METRIC OP BOUND"`` as ``tvc sim --spec-line``: a line on a metric
+the scenario judges replaces its line)::
+
+    duration_s: 3.0
+    spec: ['hunting_amplitude_deg <= 0', 'response_time_5pct_s < 0.15']
 
 Reproducible run by run: each drawn value comes from a generator seeded with
 ``SeedSequence(seed, spawn_key=(run, crc32(key)))`` -- the campaign seed, the run index and the
@@ -47,13 +52,14 @@ from tvc_core.params import (apply_overrides, ChannelConfig, CHANNEL_NAMES, Para
                              PLANT_SECTIONS, read_yaml)
 from tvc_core.scenarios import scenario as scenario_of, SCENARIOS
 from tvc_core.sim import simulate
+from tvc_core.spec import parse_spec_line, SpecError
 
 from .distributions import dispersion, KINDS, stream
 
 __all__ = ['CampaignSpec', 'load_spec', 'parse_spec', 'draw', 'nominal_channels']
 
 _SPEC_KEYS = ('scenario', 'controllers', 'runs', 'seed', 'duration_s', 'sensors', 'params',
-              'plant')
+              'plant', 'spec')
 _NOISE_KEY = 'sensor noise'       # the stream the run's sensor-noise seed is drawn from
 
 
@@ -70,6 +76,7 @@ class CampaignSpec:
     sensors: str = 'realistic'
     params_json: str = ''          # nominal overrides, as JSON ('' = none)
     source: str = ''               # the spec file
+    spec_lines: tuple = ()         # (metric, op, bound) besides the scenario's
 
     @property
     def params(self) -> dict:
@@ -86,6 +93,8 @@ class CampaignSpec:
         d = dataclasses.asdict(self)
         d.pop('runs')
         d.pop('source')
+        if not d['spec_lines']:           # as a campaign written before there were any
+            d.pop('spec_lines')
         d['dispersions'] = [dataclasses.asdict(x) for x in self.dispersions]
         return json.loads(json.dumps(d))
 
@@ -153,6 +162,15 @@ def parse_spec(data: Any, source: str = '') -> CampaignSpec:
     sensors = data.get('sensors', 'realistic')
     if sensors not in ('realistic', 'ideal'):
         raise ParameterError(f"sensors = {sensors!r}: not one of 'realistic', 'ideal'")
+    lines = data.get('spec') or []
+    if isinstance(lines, str):
+        lines = [lines]
+    if not isinstance(lines, list):
+        raise ParameterError(f'spec = {lines!r}: expected a list of "METRIC OP BOUND" lines')
+    try:
+        spec_lines = tuple(parse_spec_line(line) for line in lines)
+    except SpecError as exc:
+        raise ParameterError(f'spec: {exc}') from None
     params = data.get('params') or {}
     nominal = _scenario_channels(scenario, sensors)
     try:
@@ -164,7 +182,7 @@ def parse_spec(data: Any, source: str = '') -> CampaignSpec:
                         seed=seed, dispersions=dispersions,
                         duration_s=None if duration is None else float(duration),
                         sensors=sensors, params_json=json.dumps(params, sort_keys=True)
-                        if params else '', source=source)
+                        if params else '', source=source, spec_lines=spec_lines)
     # the extremes of each distribution are checked above; the rules spanning several
     # parameters (a dead-zone edge, the transducer range) on the first run's plant
     try:

@@ -46,11 +46,30 @@ def verb_sim(subparsers) -> None:
                    'the number of CPUs')
     p.add_argument('--out', metavar='DIR', help='write DIR/ as a bag (metadata.yaml, '
                    'DIR_0.mcap) with figures/ and metrics.json')
+    _add_spec_line_option(p)
     p.set_defaults(func=_run_sim)
+
+
+def _add_spec_line_option(p) -> None:
+    from .spec import SPEC_OPS
+    p.add_argument('--spec-line', action='append', default=[], metavar='"METRIC OP BOUND"',
+                   help='judge the run on this line too (repeatable), e.g. '
+                   '"hunting_amplitude_deg <= 0" or "settling_time_s < 0.25"; OP one of '
+                   + ', '.join(SPEC_OPS) + "; a line on a metric the scenario's spec judges "
+                   'replaces its line')
+
+
+def _spec_lines(args) -> tuple:
+    from .spec import parse_spec_line, SpecError
+    try:
+        return tuple(parse_spec_line(text) for text in args.spec_line)
+    except SpecError as exc:
+        raise UserError(f'--spec-line: {exc}') from None
 
 
 def _run_sim(args) -> int:
     import dataclasses
+    lines = _spec_lines(args)
     from .scenarios import scenario
     from .sim import simulate
     sc = scenario(args.scenario, args.sensors)
@@ -84,7 +103,7 @@ def _run_sim(args) -> int:
         header['plant_differs'] = differences(channels, plants)
     if result.diverged:
         header['diverged'] = result.diverged
-    obj = report_object(header, result.channels, args.scenario)
+    obj = report_object(header, result.channels, args.scenario, lines)
     obj['warnings'] = result.meta['warnings'] + [str(w.message) for w in caught]
     if args.out:
         from .recorded_run import write_run
@@ -116,12 +135,13 @@ def verb_report(subparsers) -> None:
     p.add_argument('--namespace', metavar='NS', default=None,
                    help="the rig's namespace (tvc hil --namespace), when the bag holds several "
                    "rigs' topics; by default the one its topics show")
+    _add_spec_line_option(p)
     p.set_defaults(func=_run_report)
 
 
 def _run_report(args) -> int:
     ns = None if args.namespace is None else '/' + args.namespace.strip('/')
-    obj = run_report(args.bag, '' if ns == '/' else ns)
+    obj = run_report(args.bag, '' if ns == '/' else ns, _spec_lines(args))
     channels = obj.pop('_channels')
     if args.out:
         from .plots import save_figures

@@ -20,8 +20,11 @@ def _round(value, digits: int = 6):
     return value
 
 
-def report_object(header: dict, channels: dict, scenario: str | None) -> dict:
-    """The JSON object ``tvc sim --json`` and ``tvc report --json`` print."""
+def report_object(header: dict, channels: dict, scenario: str | None,
+                  spec_lines: tuple = ()) -> dict:
+    """The JSON object ``tvc sim --json`` and ``tvc report --json`` print; ``spec_lines``
+    (:func:`tvc_core.spec.parse_spec_line`) judge the run besides, or instead of, the
+    scenario's own lines on the same metrics."""
     from .metrics import channel_metrics, trace_of_run
     from .spec import check_spec
     obj = dict(header)
@@ -31,8 +34,8 @@ def report_object(header: dict, channels: dict, scenario: str | None) -> dict:
         m = channel_metrics(trace_of_run(run))
         m['stop_contacts'] = int(run.stop_hits)
         obj['channels'][name] = _round(m)
-        if scenario:
-            obj['spec'][name] = check_spec(scenario, m)
+        if scenario or spec_lines:
+            obj['spec'][name] = check_spec(scenario or '', m, spec_lines)
             if header.get('complete') is not None:     # a bag: did it record the whole run?
                 obj['spec'][name]['bag_covers_the_scenario'] = bool(header['complete'])
     obj['spec_met'] = all(all(v.values()) for v in obj['spec'].values()) if obj['spec'] \
@@ -102,14 +105,15 @@ def _timing_lines(t: dict) -> list[str]:
     return lines
 
 
-def run_report(bag: str, namespace: str | None = None) -> dict:
+def run_report(bag: str, namespace: str | None = None, spec_lines: tuple = ()) -> dict:
     """The report object of a bag (what ``tvc report --json`` prints); ``namespace``: the rig's
-    when the bag holds several (see :func:`tvc_core.recorded_run.read_run`)."""
+    when the bag holds several (see :func:`tvc_core.recorded_run.read_run`); ``spec_lines`` as
+    :func:`report_object`'s."""
     from .recorded_run import read_run
     run = read_run(bag, namespace)
     header = {'source': 'tvc report', 'bag': os.path.abspath(bag)}
     header.update(run.header)
-    obj = report_object(header, run.channels, run.header.get('scenario'))
+    obj = report_object(header, run.channels, run.header.get('scenario'), spec_lines)
     obj['warnings'] = run.warnings
     obj['_channels'] = run.channels
     return obj

@@ -2,6 +2,9 @@
 
 * ``step``: 1 deg step, Bn = 0, no dead-zone, no disturbance (Fig. 4).
 * ``sine``: 6 deg amplitude, 8 s period, 20 s, Bn = 5 N m/rad (Figs. 5-7).
+* ``step-0.1``, ``step-0.5``: the ``step`` experiment at 0.1 deg and 0.5 deg, held for 3 s: the
+  small steps an actuator is accepted on (response time, rise, and hunting over the hold;
+  docs/acceptance.md).
 * ``robust``: ``sine`` plus the dead-zone U- = -15, U+ = 20 N m and w = 10 sin(t) N m for
   5 s <= t <= 10 s (Figs. 8-10).
 
@@ -20,7 +23,10 @@ from .params import (ActuatorParams, ChannelConfig, DisturbanceParams, Reference
 
 __all__ = ['SCENARIOS', 'Scenario', 'scenario']
 
-SCENARIOS = ('step', 'sine', 'robust')
+SCENARIOS = ('step', 'sine', 'robust', 'step-0.1', 'step-0.5')
+# the small steps: amplitude [deg] of each; they last long enough for a hold of 2 s after 1 s
+SMALL_STEPS_DEG = {'step-0.1': 0.1, 'step-0.5': 0.5}
+SMALL_STEP_DURATION_S = 3.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -39,12 +45,14 @@ def scenario(name: str, sensors: str = 'realistic') -> Scenario:
     if name not in SCENARIOS:
         raise ValueError(f'scenario {name!r}: not one of {", ".join(SCENARIOS)}')
     sens = SensorParams(model=sensors)
-    if name == 'step':
+    if name == 'step' or name in SMALL_STEPS_DEG:
         act = ActuatorParams(nozzle_stiffness_nm_per_rad=0.0)
         dist = DisturbanceParams()
-        ref = ReferenceParams(profile='step', amplitude_rad=math.radians(1.0))
-        duration, gains = 1.0, PaperGains.step()
-        text = '1 deg step, Bn = 0, no dead-zone or disturbance (paper Fig. 4)'
+        size_deg = SMALL_STEPS_DEG.get(name, 1.0)
+        ref = ReferenceParams(profile='step', amplitude_rad=math.radians(size_deg))
+        duration, gains = (1.0 if name == 'step' else SMALL_STEP_DURATION_S), PaperGains.step()
+        text = ('1 deg step, Bn = 0, no dead-zone or disturbance (paper Fig. 4)' if name == 'step'
+                else f'{size_deg:g} deg step held {duration:g} s, otherwise as step')
     else:
         ref = ReferenceParams(profile='sine', amplitude_rad=math.radians(6.0), period_s=8.0)
         duration, gains = 20.0, PaperGains.continuous()
