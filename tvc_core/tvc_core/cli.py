@@ -19,7 +19,7 @@ import sys
 import warnings
 
 from .errors import BagError, UserError
-from .options import add_run_options, check_workload, number
+from .options import add_run_options, check_workload, number, SEED_MAX
 from .params import apply_overrides_file, apply_plant_overrides_file, differences, \
     ParameterError
 from .report import bag_info, print_report, report_object, run_report, size_text, stamp_text
@@ -152,6 +152,90 @@ def _run_report(args) -> int:
         print(json.dumps(obj))
     else:
         print_report(obj)
+    return 0
+
+
+def verb_freqresp(subparsers) -> None:
+    from .controllers import CONTROLLER_KINDS
+    from .freqresp import DEFAULT_AMPLITUDES_DEG
+    from .params import CHANNEL_NAMES
+    p = subparsers.add_parser(
+        'freqresp', help='closed-loop frequency response (Bode) from sine dwells, offline',
+        description='Measure the closed-loop response of the nozzle angle to its reference '
+        'from sine dwells (tvc sim\'s plant and controller, the sine scenario\'s actuator: '
+        'Bn = 5 N m/rad, no dead-zone) at each frequency and amplitude; print the -3 dB '
+        'bandwidth, the -90 deg phase frequency, the resonance peak and the points. With '
+        '--out, also write bode.png and freqresp.json.')
+    p.add_argument('--controller', choices=CONTROLLER_KINDS[:3], default='smc')
+    p.add_argument('--sensors', choices=('realistic', 'ideal'), default='realistic')
+    p.add_argument('--params', metavar='FILE', help='YAML overrides, as tvc sim --params')
+    p.add_argument('--plant-params', metavar='FILE', help='the true plant, as tvc sim '
+                   '--plant-params (config/plant-realistic.yaml, say)')
+    p.add_argument('--amplitudes', type=number(float, 1e-4, 8.0, unit='deg'), nargs='+',
+                   default=list(DEFAULT_AMPLITUDES_DEG), metavar='DEG',
+                   help='dwell amplitudes (default 0.1 1)')
+    p.add_argument('--frequencies', type=number(float, 0.01, 400.0, unit='Hz'), nargs='+',
+                   default=None, metavar='HZ',
+                   help='dwell frequencies (default 24, log-spaced from 0.5 to 100 Hz)')
+    p.add_argument('--channel', choices=CHANNEL_NAMES, default='pitch',
+                   help='the channel measured (both run the dwell)')
+    p.add_argument('--rate', type=number(float, 100.0, 100000.0, unit='Hz'), default=1000.0,
+                   metavar='HZ', help='loop rate (default 1000); the reference is sampled at '
+                   'it')
+    p.add_argument('--seed', type=number(int, 0, SEED_MAX), default=0,
+                   help='seed of the sensor noise')
+    p.add_argument('--json', action='store_true', help='print exactly one JSON object')
+    p.add_argument('--out', metavar='DIR', help='write DIR/bode.png and DIR/freqresp.json')
+    p.set_defaults(func=_run_freqresp)
+
+
+def _run_freqresp(args) -> int:
+    from .freqresp import DEFAULT_FREQUENCIES_HZ, measure_frequency_response
+    from .scenarios import scenario
+    sc = scenario('sine', args.sensors)
+    channels = sc.channels
+    if args.params:
+        channels = apply_overrides_file(args.params, channels)
+    plants = apply_plant_overrides_file(args.plant_params, channels) if args.plant_params \
+        else None
+    freqs = tuple(sorted(set(args.frequencies or DEFAULT_FREQUENCIES_HZ)))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter('always')
+        responses = measure_frequency_response(
+            channels, controller=args.controller, plant_configs=plants, frequencies_hz=freqs,
+            amplitudes_deg=tuple(args.amplitudes), channel=args.channel, rate_hz=args.rate,
+            seed=args.seed, literal_gains=sc.literal_gains)
+    obj = {'source': 'tvc freqresp', 'controller': args.controller, 'sensors': args.sensors,
+           'channel': args.channel, 'rate_hz': args.rate, 'seed': args.seed,
+           'params': os.path.abspath(args.params) if args.params else None,
+           'plant_params': os.path.abspath(args.plant_params) if args.plant_params else None,
+           'responses': [r.as_dict() for r in responses],
+           'warnings': sorted({str(w.message) for w in caught})}
+    if args.out:
+        from .plots import save_bode
+        os.makedirs(args.out, exist_ok=True)
+        plant = os.path.basename(args.plant_params) if args.plant_params else "paper's plant"
+        obj['figure'] = save_bode(
+            [(f'{r.amplitude_deg:g} deg', r) for r in responses],
+            os.path.join(os.path.abspath(args.out), 'bode.png'),
+            f'{args.controller}, {plant}, {args.sensors} sensors: nozzle angle / reference')
+        with open(os.path.join(args.out, 'freqresp.json'), 'w', encoding='utf-8') as f:
+            json.dump(obj, f, indent=2)
+    if args.json:
+        print(json.dumps(obj))
+        return 0
+    for r in responses:
+        def hz(v):
+            return '-' if v is None else f'{v:.3g} Hz'
+        print(f'amplitude {r.amplitude_deg:g} deg: -3 dB bandwidth {hz(r.bandwidth_hz)}, '
+              f'-90 deg phase at {hz(r.phase_90_hz)}, resonance peak '
+              f'{r.resonance_peak_db:.2f} dB at {r.resonance_hz:.3g} Hz')
+        print(f'  {"f [Hz]":>9s} {"|G| [dB]":>9s} {"phase [deg]":>12s} {"saturated [%]":>14s}')
+        for f, m, ph, sat in zip(r.frequency_hz, r.magnitude_db, r.phase_deg,
+                                 r.saturated_pct):
+            print(f'  {f:9.4g} {m:9.3f} {ph:12.2f} {sat:14.1f}')
+    if args.out:
+        print(f'wrote {obj["figure"]}')
     return 0
 
 
@@ -293,8 +377,8 @@ def _run_bag_reindex(args) -> int:
     return 0
 
 
-_BUILTIN = {'sim': verb_sim, 'report': verb_report, 'interface': verb_interface,
-            'bag': verb_bag}
+_BUILTIN = {'sim': verb_sim, 'report': verb_report, 'freqresp': verb_freqresp,
+            'interface': verb_interface, 'bag': verb_bag}
 
 
 class _Parser(argparse.ArgumentParser):

@@ -10,7 +10,7 @@ import os
 
 import numpy as np
 
-__all__ = ['save_figures', 'FIGURES', 'pyplot']
+__all__ = ['save_figures', 'FIGURES', 'pyplot', 'save_bode']
 
 FIGURES = ('tracking.png', 'error.png', 'control.png', 'friction.png', 'adaptive.png')
 
@@ -126,3 +126,28 @@ def save_figures(channels: dict, out_dir: str, title: str = '') -> list[str]:
             a.grid(True, alpha=0.3)
     finish(fig, 'adaptive.png', 'adaptive parameters')
     return paths
+
+
+def save_bode(curves: list, path: str, title: str = '') -> str:
+    """A Bode plot (magnitude [dB], phase [deg] against frequency [Hz], log axis) of
+    ``curves``: (label, :class:`~tvc_core.freqresp.FrequencyResponse`) pairs; -3 dB and -90 deg
+    marked. Returns ``path``."""
+    plt = pyplot()
+    fig, (ax_m, ax_p) = plt.subplots(2, 1, figsize=(7.0, 6.0), sharex=True)
+    for label, r in curves:
+        line, = ax_m.semilogx(r.frequency_hz, r.magnitude_db, 'o-', ms=3, label=label)
+        ax_p.semilogx(r.frequency_hz, r.phase_deg, 'o-', ms=3, color=line.get_color())
+    ax_m.axhline(-3.0, color='0.5', lw=0.8, ls='--')
+    ax_p.axhline(-90.0, color='0.5', lw=0.8, ls='--')
+    ax_m.set_ylabel('|theta_n / theta_ref| [dB]')
+    ax_p.set_ylabel('phase [deg]')
+    ax_p.set_xlabel('frequency [Hz]')
+    for ax in (ax_m, ax_p):
+        ax.grid(True, which='both', lw=0.4)
+    ax_m.legend(fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
