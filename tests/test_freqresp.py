@@ -125,13 +125,13 @@ def test_the_measured_smc_response_is_the_linearised_closed_loop():
     below the torque limit (reached above about 25 Hz at 0.1 deg): within 0.01 dB and 0.1 deg
     from 2 to 20 Hz. As shipped, the fuzzy system learns the nozzle's friction as a function of
     angle and rate, which a linearisation at rest cannot hold: within 0.1 dB and 1 deg up to
-    6 Hz (docs/acceptance.md gives the whole comparison)."""
+    4 Hz (docs/acceptance.md gives the whole comparison)."""
     lin_off = linearised_smc_closed_loop(1e-3, 5.0, lambda1=0.0)
     lin = linearised_smc_closed_loop(1e-3, 5.0)
     for loop in (lin_off, lin):         # stable; the one mode on the unit circle is q - gamma1
         assert np.all(np.abs(loop.poles()) < 1.0 + 1e-9)       # (both integrate s), unobservable
     for lin_sys, lambda1, freqs, db, deg in ((lin_off, 0.0, (2.0, 6.0, 10.0, 20.0), 0.01, 0.1),
-                                             (lin, None, (0.5, 2.0, 6.0), 0.1, 1.0)):
+                                             (lin, None, (0.5, 2.0, 4.0), 0.1, 1.0)):
         (measured,) = measure_frequency_response(smc_channels(lambda1), controller='smc',
                                                  frequencies_hz=freqs, amplitudes_deg=(0.1,))
         for f, mag, ph in zip(freqs, measured.magnitude_db, measured.phase_deg):

@@ -25,8 +25,9 @@ J_EQ = JM + N * JN * HM / H                        # rigid actuator seen by the 
 LIMIT_NM = 20.0 * 0.075                            # 20 A x 0.075 N m/A
 T = 1e-3
 # the SMC's gains (docs/controller.md, the departures, item 6) and its estimator settings
-K, K_PRIME, ETA, LAMBDA1, LAMBDA3 = 30.0, 1.0, 80.0, 3.0e7, 5.0e5
-BAND_M_S, GAMMA1_BOUND, RHO_BOUND, OBSERVER_BW, DEFL_HZ = 5.0e-3, 50.0, 30.0, 600.0, 0.5
+K, K_PRIME, ETA, LAMBDA1, LAMBDA3 = 30.0, 1.0, 80.0, 1.0e8, 5.0e5
+BAND_M_S, GAMMA1_BOUND, RHO_BOUND, OBSERVER_BW, DEFL_HZ = 5.0e-3, 200.0, 200.0, 600.0, 0.5
+DEADZONE_M_S, LEAK_PER_S = 9.0e-4, 5.0          # on a held reference only
 FUZZY_SETS, FUZZY_ANGLE, FUZZY_RATE = 5, math.radians(6.0), math.radians(6.0)
 B = N * HM / J_EQ                                  # (24), (26)
 
@@ -49,6 +50,8 @@ def test_default_gains_are_the_documented_ones():
     assert (g.k, g.k_prime, g.eta, g.lambda1, g.lambda3) == (K, K_PRIME, ETA, LAMBDA1, LAMBDA3)
     assert (g.adaptation_band_m_per_s, g.gamma1_bound_nm, g.friction_bound_nm) == (
         BAND_M_S, GAMMA1_BOUND, RHO_BOUND)
+    assert (g.adaptation_deadzone_m_per_s, g.adaptation_leak_per_s) == (DEADZONE_M_S,
+                                                                        LEAK_PER_S)
     assert (g.observer_bandwidth_rad_s, g.deflection_filter_hz, g.fuzzy_sets) == (
         OBSERVER_BW, DEFL_HZ, FUZZY_SETS)
     assert (g.fuzzy_angle_range_rad, g.fuzzy_rate_range_rad_s) == pytest.approx(
@@ -207,7 +210,13 @@ def smc_expected(rho, gamma1, friction, deflection, obs_angle, obs_rate, applied
         'robust N gamma1 (23)': N * robust,
     }
     u_raw = sum(terms.values())
-    s_a = min(max(s, -BAND_M_S), BAND_M_S)
+    s_a = s
+    if r_dot == 0.0 and r_ddot == 0.0:          # a held reference: the dead zone, the leak
+        s_a = math.copysign(max(abs(s) - DEADZONE_M_S, 0.0), s)
+        if s_a == 0.0:
+            rho = [p * (1 - T * LEAK_PER_S) for p in rho]
+            gamma1 *= 1 - T * LEAK_PER_S
+    s_a = min(max(s_a, -BAND_M_S), BAND_M_S)
     frozen = (u_raw > LIMIT_NM and s_a > 0) or (u_raw < -LIMIT_NM and s_a < 0)
     rho_next = list(rho) if frozen else [p + T * LAMBDA1 * B * s_a * x for p, x in zip(rho, xi)]
     rho_next = [min(max(p, -RHO_BOUND), RHO_BOUND) for p in rho_next]
@@ -569,3 +578,24 @@ def test_retune_keeps_the_learnt_state_and_takes_the_new_gains():
     p.integral = 0.1
     p.retune(PidGains(kp_nm_per_rad=10.0))
     assert p.integral == 0.1 and p.gains.kp_nm_per_rad == 10.0
+
+
+@pytest.mark.parametrize('sign', [1.0, -1.0])
+def test_a_held_reference_has_the_dead_zone_and_the_leak_a_moving_one_neither(sign):
+    """Held (rate and acceleration 0): within the dead zone rho and gamma1 leak by T leak per
+    sample; outside it they integrate s less the dead zone. A reference that moves integrates s
+    itself, however small."""
+    e = sign * 0.5 * DEADZONE_M_S / K                     # at rest: s = k e, half the zone
+    for ref, inside in (((e / H, 0.0, 0.0), True), ((e / H, 1e-9, 0.0), False),
+                        ((3 * e / H, 0.0, 0.0), False)):
+        c = smc_at(RHO, 0.7, 0.0, 0.0, 0.0, 0.0, 0.0)
+        y = SensorSample(0.0, 0.0, 0.0)
+        want = smc_expected(RHO, 0.7, 0.0, 0.0, 0.0, 0.0, 0.0, y, ref)
+        c.update(y, ref)
+        assert c.fuzzy.rho == pytest.approx(want['rho'], rel=1e-12)
+        assert c.gamma1 == pytest.approx(want['gamma1'], rel=1e-12)
+        if inside:
+            assert c.gamma1 == pytest.approx(0.7 * (1 - T * LEAK_PER_S), rel=1e-12)
+        else:
+            s = want['s'] if ref[1] else want['s'] - math.copysign(DEADZONE_M_S, want['s'])
+            assert c.gamma1 == pytest.approx(0.7 + T * LAMBDA3 * B * s, rel=1e-9)

@@ -69,7 +69,7 @@ KERNEL_FIELDS = {
                 'transducer_offset_rad', 'transducer_scale_error', 'encoder_offset_rad',
                 'extra_delay_samples'),
     'smc': ('k', 'k_prime', 'eta', 'lambda1', 'lambda3', 'adaptation_band_m_per_s',
-            'fuzzy_sets', 'fuzzy_angle_range_rad', 'fuzzy_rate_range_rad_s', 'friction_bound_nm',
+            'adaptation_deadzone_m_per_s', 'adaptation_leak_per_s', 'fuzzy_sets', 'fuzzy_angle_range_rad', 'fuzzy_rate_range_rad_s', 'friction_bound_nm',
             'gamma1_bound_nm', 'observer_bandwidth_rad_s', 'deflection_filter_hz', 'switching',
             'switching_gain_nm'),
     'pid': ('kp_nm_per_rad', 'ki_nm_per_rad_s', 'kd_nm_s_per_rad', 'setpoint_weight',
@@ -598,7 +598,17 @@ def _loop(n, step_ns, x0, phi, gam, p, s, noise, lw, steps, refs, rows, internal
             u_raw = u_e + mass * lw.eta * sv + N * robust
             u = lim if u_raw > lim else (-lim if u_raw < -lim else u_raw)
             band = lw.band
-            s_a = band if sv > band else (-band if sv < -band else sv)
+            s_a = sv
+            dz = lw.deadzone
+            if dz > 0.0 and ref_rate == 0.0 and ref_acc == 0.0:
+                s_a = sv - dz if sv > dz else (sv + dz if sv < -dz else 0.0)
+                if s_a == 0.0:            # FuzzyFriction.leak, and gamma1's
+                    f = lw.leak_factor
+                    for i in range(M * M):
+                        rho[i] = rho[i] * f
+                    rho_max *= f
+                    gamma1 *= f
+            s_a = band if s_a > band else (-band if s_a < -band else s_a)
             if not ((u_raw > lim and s_a > 0.0) or (u_raw < -lim and s_a < 0.0)):
                 rho_max = _fuzzy_adapt(lw, rho, prod, inv_total, rho_max, lw.rho_step * s_a)
                 if not lw.sign_switching:

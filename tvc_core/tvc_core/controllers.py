@@ -96,6 +96,8 @@ class SmcConstants(NamedTuple):
     sign_switching: bool
     switching_gain_nm: float
     band: float             # the adaptation band [m/s]
+    deadzone: float         # the adaptation's dead zone [m/s], on a held reference
+    leak_factor: float      # 1 - T leak: what rho and gamma1 keep per sample within it
     gamma1_bound_nm: float
     rho_step: float         # T lambda1 b                                                  (24)
     gamma1_step: float      # T lambda3 b                                                  (26)
@@ -259,6 +261,7 @@ class SlidingModeController:
         self.sign_switching = gains.switching == 'sign'
         self.rho_step = T * gains.lambda1 * self.b     # T lambda1 b: Euler step of (24)
         self.gamma1_step = T * gains.lambda3 * self.b     # T lambda3 b: Euler step of (26)
+        self.leak_factor = 1.0 - T * gains.adaptation_leak_per_s
         self.fuzzy.bound = gains.friction_bound_nm
         self.observer.set_bandwidth(gains.observer_bandwidth_rad_s)
 
@@ -314,7 +317,15 @@ class SlidingModeController:
         # adaptive laws, on s clipped to the adaptation band; frozen while the drive saturates
         # in the direction the adaptation pushes                                   (24), (26)
         band = g.adaptation_band_m_per_s
-        s_a = band if s > band else (-band if s < -band else s)
+        s_a = s
+        dz = g.adaptation_deadzone_m_per_s
+        if dz > 0.0 and ref_rate == 0.0 and ref_acc == 0.0:
+            # a held reference: the dead zone (no hunting on a motor that sticks)
+            s_a = s - dz if s > dz else (s + dz if s < -dz else 0.0)
+            if s_a == 0.0:
+                self.fuzzy.leak(self.leak_factor)
+                self.gamma1 *= self.leak_factor
+        s_a = band if s_a > band else (-band if s_a < -band else s_a)
         if not ((u_raw > lim and s_a > 0.0) or (u_raw < -lim and s_a < 0.0)):
             self.fuzzy.adapt(self.rho_step * s_a)
             if not self.sign_switching:
@@ -337,7 +348,9 @@ class SlidingModeController:
             H=d.H, Hm=d.Hm, N=d.N, Vm=self.Vm, torque_limit_nm=self.torque_limit_nm,
             alpha_defl=self.alpha_defl, k=g.k, k_prime=g.k_prime, eta=g.eta, mass=self.mass,
             sign_switching=self.sign_switching, switching_gain_nm=g.switching_gain_nm,
-            band=g.adaptation_band_m_per_s, gamma1_bound_nm=g.gamma1_bound_nm,
+            band=g.adaptation_band_m_per_s, deadzone=g.adaptation_deadzone_m_per_s,
+            leak_factor=self.leak_factor,
+            gamma1_bound_nm=g.gamma1_bound_nm,
             rho_step=self.rho_step, gamma1_step=self.gamma1_step)
 
 

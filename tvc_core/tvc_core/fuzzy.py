@@ -132,6 +132,11 @@ class FuzzyFriction:
             self.rho = rho = [hi if r > hi else (-hi if r < -hi else r) for r in rho]
             self._rho_max = max(map(abs, rho))
 
+    def leak(self, factor: float) -> None:
+        """rho *= factor (0 <= factor <= 1): the estimate decays towards zero."""
+        self.rho = [r * factor for r in self.rho]
+        self._rho_max *= factor
+
     def reset(self) -> None:
         self.rho = [0.0] * (self.sets * self.sets)
         self._rho_max = 0.0

@@ -206,21 +206,27 @@ class SmcGains:
                                '2-3)', 0.0, 1.0)
     eta: float = parameter(80.0, '1/s', 'eta, reaching gain of the continuous robust term (eq. '
                            '23)', 0.0, 1e5, low_open=True)
-    lambda1: float = parameter(3.0e7, 'see README', 'lambda1, fuzzy friction adaptation gain '
+    lambda1: float = parameter(1.0e8, 'see README', 'lambda1, fuzzy friction adaptation gain '
                                '(eq. 24)', 0.0, 1e12)
     lambda3: float = parameter(5.0e5, 'see README', 'lambda3, gamma1 adaptation gain (eq. 26)',
                                0.0, 1e12)
     adaptation_band_m_per_s: float = parameter(5.0e-3, 'm/s', '|s| used by the adaptive laws is '
                                                'clipped to this band', 0.0, 10.0, low_open=True)
+    adaptation_deadzone_m_per_s: float = parameter(
+        9.0e-4, 'm/s', 'while the reference is held: the adaptive laws integrate s less this, and '
+        'while |s| is within it they leak instead (dead-zone modification); 0 = off', 0.0, 10.0)
+    adaptation_leak_per_s: float = parameter(
+        5.0, '1/s', 'rate at which the fuzzy estimate and gamma1 leak to zero within the '
+        'dead zone', 0.0, 1e4)
     fuzzy_sets: int = parameter(5, '1', 'M, Gaussian membership functions per input (M x M rules)',
                                 2, 15)
     fuzzy_angle_range_rad: float = parameter(math.radians(6.0), 'rad', 'fuzzy input range of the '
                                              'nozzle angle, +- this', 0.0, 1.0, low_open=True)
     fuzzy_rate_range_rad_s: float = parameter(math.radians(6.0), 'rad/s', 'fuzzy input range of '
                                               'the nozzle rate, +- this', 0.0, 10.0, low_open=True)
-    friction_bound_nm: float = parameter(30.0, 'N m', 'projection bound on the estimated friction',
+    friction_bound_nm: float = parameter(200.0, 'N m', 'projection bound on the estimated friction',
                                          0.0, 1e5, low_open=True)
-    gamma1_bound_nm: float = parameter(50.0, 'N m', 'projection bound on gamma1', 0.0, 1e5,
+    gamma1_bound_nm: float = parameter(200.0, 'N m', 'projection bound on gamma1', 0.0, 1e5,
                                        low_open=True)
     observer_bandwidth_rad_s: float = parameter(600.0, 'rad/s', 'bandwidth of the motor '
                                                 'angle/rate observer', 1.0, 1e5)
