@@ -224,8 +224,8 @@ class SmcGains:
                                              'nozzle angle, +- this', 0.0, 1.0, low_open=True)
     fuzzy_rate_range_rad_s: float = parameter(math.radians(6.0), 'rad/s', 'fuzzy input range of '
                                               'the nozzle rate, +- this', 0.0, 10.0, low_open=True)
-    friction_bound_nm: float = parameter(200.0, 'N m', 'projection bound on the estimated friction',
-                                         0.0, 1e5, low_open=True)
+    friction_bound_nm: float = parameter(200.0, 'N m', 'projection bound on the estimated '
+                                         'friction', 0.0, 1e5, low_open=True)
     gamma1_bound_nm: float = parameter(200.0, 'N m', 'projection bound on gamma1', 0.0, 1e5,
                                        low_open=True)
     observer_bandwidth_rad_s: float = parameter(600.0, 'rad/s', 'bandwidth of the motor '
