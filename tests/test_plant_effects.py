@@ -273,38 +273,28 @@ def test_the_controllers_never_see_the_effects():
         assert commands[0] == commands[1] and any(commands[0])
 
 
-def test_the_smc_tuning_for_a_real_ema_lifts_the_bound_that_held_and_nothing_else():
-    """config/smc-realistic-ema.yaml: on the realistic plant with 0.035 N m of Coulomb friction
-    the step misses the specification with the shipped bounds (the friction estimate sits on
-    its 30 N m bound, the motor stuck short) and meets it with the file's; on the paper's robust
-    run, where no bound is reached, the file changes nothing, to the bit."""
+def test_the_shipped_smc_holds_a_real_ema_step_the_paper_tuning_left_stuck():
+    """On the realistic plant with 0.035 N m of Coulomb friction the step meets the
+    specification with the shipped SMC (config/smc-realistic-ema.yaml restates it) and misses it
+    with config/smc-paper-tuning.yaml, whose friction estimate sits on its 30 N m bound with the
+    motor stuck short."""
     from tvc_core.params import apply_overrides
     from tvc_core.report import report_object
     from tvc_core.scenarios import scenario
     from tvc_core.sim import simulate
-    tuning = str(REALISTIC.parent / 'smc-realistic-ema.yaml')
     sc = scenario('step')
+    assert apply_overrides_file(str(REALISTIC.parent / 'smc-realistic-ema.yaml'),
+                                sc.channels) == sc.channels
+    paper = apply_overrides_file(str(REALISTIC.parent / 'smc-paper-tuning.yaml'), sc.channels)
     plants = apply_overrides({'common': {'effects': {'coulomb_friction_nm': 0.035}}},
                              apply_overrides_file(str(REALISTIC), sc.channels))
-    tuned = apply_overrides_file(tuning, sc.channels)
-    assert {name: (cfg.smc.friction_bound_nm, cfg.smc.gamma1_bound_nm)
-            for name, cfg in tuned.items()} == {'pitch': (100.0, 100.0), 'yaw': (100.0, 100.0)}
-    for name, cfg in tuned.items():         # the two bounds, and nothing else, changed
-        shipped = sc.channels[name].smc
-        assert dataclasses.replace(cfg, smc=dataclasses.replace(
-            cfg.smc, friction_bound_nm=shipped.friction_bound_nm,
-            gamma1_bound_nm=shipped.gamma1_bound_nm)) == sc.channels[name]
     verdicts = []
-    for controllers in (sc.channels, tuned):
+    for controllers in (sc.channels, paper):
         run = simulate(controllers, plant_configs=plants, duration_s=1.0,
                        literal_gains=sc.literal_gains)
         verdicts.append((report_object({}, run.channels, 'step')['spec_met'],
                          float(np.abs(run.channels['pitch'].adaptive).max())))
-    assert verdicts[0] == (False, 30.0) and verdicts[1][0] and verdicts[1][1] > 30.0
-    robust = scenario('robust')
-    a, b = (simulate(c, duration_s=4.0).channels['pitch'] for c in
-            (robust.channels, apply_overrides_file(tuning, robust.channels)))
-    assert np.array_equal(a.command_nm, b.command_nm) and np.array_equal(a.state, b.state)
+    assert verdicts[0][0] and verdicts[0][1] > 30.0 and verdicts[1] == (False, 30.0)
 
 
 def test_voltage_limit_without_a_current_loop_is_refused():

@@ -36,14 +36,16 @@
         k: 30.0
         k_prime: 1.0
         eta: 80.0
-        lambda1: 30000000.0
+        lambda1: 100000000.0
         lambda3: 500000.0
         adaptation_band_m_per_s: 0.005
+        adaptation_deadzone_m_per_s: 0.0009
+        adaptation_leak_per_s: 5.0
         fuzzy_sets: 5
         fuzzy_angle_range_rad: 0.10471975511965978
         fuzzy_rate_range_rad_s: 0.10471975511965978
-        friction_bound_nm: 30.0
-        gamma1_bound_nm: 50.0
+        friction_bound_nm: 200.0
+        gamma1_bound_nm: 200.0
         observer_bandwidth_rad_s: 600.0
         deflection_filter_hz: 0.5
         switching: continuous
@@ -104,14 +106,16 @@
         k: 30.0
         k_prime: 1.0
         eta: 80.0
-        lambda1: 30000000.0
+        lambda1: 100000000.0
         lambda3: 500000.0
         adaptation_band_m_per_s: 0.005
+        adaptation_deadzone_m_per_s: 0.0009
+        adaptation_leak_per_s: 5.0
         fuzzy_sets: 5
         fuzzy_angle_range_rad: 0.10471975511965978
         fuzzy_rate_range_rad_s: 0.10471975511965978
-        friction_bound_nm: 30.0
-        gamma1_bound_nm: 50.0
+        friction_bound_nm: 200.0
+        gamma1_bound_nm: 200.0
         observer_bandwidth_rad_s: 600.0
         deflection_filter_hz: 0.5
         switching: continuous
