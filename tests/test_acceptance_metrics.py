@@ -147,3 +147,36 @@ def test_spec_lines_parse_and_lay_over_the_scenarios():
     assert lines[-1] == ('hunting_amplitude_deg', '<=', 0.0) and len(lines) == 5
     verdict = check_spec('step', {'settling_time_s': 0.25}, (('settling_time_s', '<', 0.3),))
     assert verdict['settling_time_s < 0.3'] is True
+
+
+def test_a_campaign_spec_carries_its_lines_into_each_row_and_its_command(tmp_path):
+    from tvc_campaign.runs import command
+    from tvc_campaign.spec import parse_spec
+    from tvc_core.params import ParameterError
+    spec = parse_spec({'scenario': 'step', 'runs': 1, 'duration_s': 0.05,
+                       'spec': ['hunting_amplitude_deg <= 0', 'settling_time_s < 0.3']})
+    assert spec.spec_lines == (('hunting_amplitude_deg', '<=', 0.0),
+                               ('settling_time_s', '<', 0.3))
+    assert 'spec_lines' in spec.identity()
+    assert 'spec_lines' not in parse_spec({'scenario': 'step', 'runs': 1}).identity()
+    cmd = command(spec, 'smc', 7, 'plant.yaml')
+    assert "--spec-line 'hunting_amplitude_deg <= 0' --spec-line 'settling_time_s < 0.3'" in cmd
+    with pytest.raises(ParameterError, match='spec: spec line'):
+        parse_spec({'scenario': 'step', 'spec': ['hunting < 1']})
+
+
+def test_tvc_sim_judges_a_run_on_the_lines_given():
+    import json
+    import subprocess
+    import sys
+    proc = subprocess.run([sys.executable, '-m', 'tvc_core.cli', 'sim', '--scenario', 'step',
+                           '--duration', '0.3', '--json', '--spec-line', 'settling_time_s < 0.5',
+                           '--spec-line', 'hunting_amplitude_deg <= 0'],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    spec = json.loads(proc.stdout)['spec']['pitch']
+    assert spec['settling_time_s < 0.5'] is True and 'settling_time_s < 0.2' not in spec
+    assert spec['hunting_amplitude_deg <= 0'] is False           # 0.3 s: no hold to judge
+    bad = subprocess.run([sys.executable, '-m', 'tvc_core.cli', 'sim', '--spec-line', 'x < 1'],
+                         capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and 'x is not a metric' in bad.stderr
