@@ -52,6 +52,8 @@ RANGES = {
     'smc.lambda1': (0.0, 1e12, False, 'see README'),
     'smc.lambda3': (0.0, 1e12, False, 'see README'),
     'smc.adaptation_band_m_per_s': (0.0, 10.0, True, 'm/s'),
+    'smc.adaptation_deadzone_m_per_s': (0.0, 10.0, False, 'm/s'),
+    'smc.adaptation_leak_per_s': (0.0, 1e4, False, '1/s'),
     'smc.fuzzy_sets': (2, 15, False, '1'),
     'smc.fuzzy_angle_range_rad': (0.0, 1.0, True, 'rad'),
     'smc.fuzzy_rate_range_rad_s': (0.0, 10.0, True, 'rad/s'),
