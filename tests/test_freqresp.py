@@ -155,3 +155,25 @@ def test_tvc_freqresp_prints_the_figures_and_writes_the_bode_plot(tmp_path):
     bad = subprocess.run([sys.executable, '-m', 'tvc_core.cli', 'freqresp', '--frequencies',
                           '0'], capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1
+
+
+def test_a_recorded_sine_run_gives_the_dwell_of_the_same_frequency(tmp_path):
+    """tvc sim --out writes the bag tvc hil --clock lockstep writes (the same trajectories,
+    docs/ros2.md); tvc freqresp --bag reads its one dwell: the simulated dwell's G."""
+    params = tmp_path / 'dwell.yaml'
+    params.write_text('common:\n  reference:\n    profile: sine\n    amplitude_rad: '
+                      f'{math.radians(0.1)!r}\n    period_s: 0.2\n')
+    cli = [sys.executable, '-m', 'tvc_core.cli']
+    sim = subprocess.run([*cli, 'sim', '--scenario', 'sine', '--duration', '3', '--params',
+                          str(params), '--autopilot-rate', '1000', '--out',
+                          str(tmp_path / 'run')], capture_output=True, text=True, timeout=300)
+    assert sim.returncode == 0, sim.stderr
+    proc = subprocess.run([*cli, 'freqresp', '--bag', str(tmp_path / 'run'), '--json'],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    point = json.loads(proc.stdout)['points']['pitch']
+    (dwell,) = measure_frequency_response(scenario('sine').channels, frequencies_hz=(5.0,),
+                                          amplitudes_deg=(0.1,))
+    assert point['frequency_hz'] == pytest.approx(5.0, rel=1e-4)
+    assert point['magnitude_db'] == pytest.approx(dwell.magnitude_db[0], abs=0.01)
+    assert point['phase_deg'] == pytest.approx(dwell.phase_deg[0], abs=0.1)

@@ -186,10 +186,44 @@ def verb_freqresp(subparsers) -> None:
                    help='seed of the sensor noise')
     p.add_argument('--json', action='store_true', help='print exactly one JSON object')
     p.add_argument('--out', metavar='DIR', help='write DIR/bode.png and DIR/freqresp.json')
+    p.add_argument('--bag', metavar='BAG', help='instead of simulating: the one dwell a '
+                   'recorded sine run holds (tvc hil --scenario sine, a --params file setting '
+                   'the period and amplitude), per channel')
+    p.add_argument('--namespace', metavar='NS', default=None,
+                   help="with --bag: the rig's namespace, as tvc report's")
     p.set_defaults(func=_run_freqresp)
 
 
+def _run_freqresp_bag(args) -> int:
+    from .freqresp import dwell_of_run
+    from .recorded_run import read_run
+    ns = None if args.namespace is None else '/' + args.namespace.strip('/')
+    run = read_run(args.bag, '' if ns == '/' else ns)
+    points = {}
+    for name, ch in run.channels.items():
+        try:
+            pt = dwell_of_run(ch.t, ch.ref[:, 0], ch.state[:, 2])
+        except ValueError as exc:
+            raise UserError(f'{args.bag}: {name}: {exc}') from None
+        points[name] = {'frequency_hz': pt.frequency_hz, 'amplitude_deg': pt.amplitude_deg,
+                        'magnitude_db': pt.magnitude_db, 'phase_deg': pt.phase_deg}
+    obj = {'source': 'tvc freqresp', 'bag': os.path.abspath(args.bag),
+           'ground_truth': run.header.get('ground_truth'), 'points': points,
+           'warnings': run.warnings}
+    if args.json:
+        print(json.dumps(obj))
+        return 0
+    for name, pt in points.items():
+        print(f'{name}: {pt["frequency_hz"]:.4g} Hz, {pt["amplitude_deg"]:.4g} deg: '
+              f'|G| {pt["magnitude_db"]:.3f} dB, phase {pt["phase_deg"]:.2f} deg')
+    for w in run.warnings:
+        print(f'warning: {w}')
+    return 0
+
+
 def _run_freqresp(args) -> int:
+    if args.bag:
+        return _run_freqresp_bag(args)
     from .freqresp import DEFAULT_FREQUENCIES_HZ, measure_frequency_response
     from .scenarios import scenario
     sc = scenario('sine', args.sensors)

@@ -31,7 +31,7 @@ import numpy as np
 
 __all__ = ['DwellPoint', 'FrequencyResponse', 'DEFAULT_FREQUENCIES_HZ', 'DEFAULT_AMPLITUDES_DEG',
            'first_harmonic', 'dwell_gain', 'summarize_response', 'measure_frequency_response',
-           'dwell_times']
+           'dwell_times', 'dwell_of_run']
 
 DEFAULT_FREQUENCIES_HZ = tuple(float(f) for f in np.round(np.geomspace(0.5, 100.0, 24), 4))
 DEFAULT_AMPLITUDES_DEG = (0.1, 1.0)
@@ -168,3 +168,25 @@ def measure_frequency_response(channels: dict, *, controller: str = 'smc',
                                                               ch.state[:, 2], f, settle), sat))
         out.append(summarize_response(points))
     return out
+
+
+def dwell_of_run(t: np.ndarray, ref: np.ndarray, angle: np.ndarray,
+                 settle_s: float = SETTLE_S) -> DwellPoint:
+    """The dwell point of a recorded sine run (a bag of ``tvc hil``, say): the reference's
+    frequency from its upward crossings of its mean, G over the whole periods between the first
+    crossing after ``settle_s`` and the last. ValueError if fewer than two periods remain."""
+    x = ref - 0.5 * (np.max(ref) + np.min(ref))
+    up = np.nonzero((x[:-1] < 0.0) & (x[1:] >= 0.0))[0] + 1
+    up = up[t[up] >= t[0] + settle_s]
+    if len(up) < 3:
+        raise ValueError(f'fewer than two whole periods of a sine reference after '
+                         f'{settle_s:g} s: not a dwell')
+    first, last = int(up[0]), int(up[-1])
+    # the crossing instants interpolated between the samples around them
+    cross = t[up - 1] + (t[up] - t[up - 1]) * (-x[up - 1]) / (x[up] - x[up - 1])
+    frequency = (len(up) - 1) / float(cross[-1] - cross[0])
+    span = slice(first, last)
+    tt = t[span]
+    gain = first_harmonic(tt, angle[span], frequency) / first_harmonic(tt, ref[span], frequency)
+    amplitude = math.degrees(0.5 * float(np.max(ref) - np.min(ref)))
+    return DwellPoint(frequency, amplitude, gain, 0.0)
