@@ -260,7 +260,7 @@ def channel_metrics(tr: Trace) -> dict:
         out['saturated_pct'] = float(np.mean(sat)) * 100.0
     else:
         out['saturated_pct'] = None
-    for key in METRIC_KEYS:                     # every key in every report, None if undefined
-        out.setdefault(key, None)
-    out['ground_truth'] = tr.ground_truth
+    # every key in every report, in one order, None where undefined
+    out = {'reference_kind': kind, **{key: out.get(key) for key in METRIC_KEYS},
+           'ground_truth': tr.ground_truth}
     return {k: (_finite(v) if isinstance(v, float) else v) for k, v in out.items()}
