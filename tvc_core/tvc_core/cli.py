@@ -19,7 +19,7 @@ import sys
 import warnings
 
 from .errors import BagError, UserError
-from .options import add_run_options, check_workload, number
+from .options import add_run_options, check_workload, number, SEED_MAX
 from .params import apply_overrides_file, apply_plant_overrides_file, differences, \
     ParameterError
 from .report import bag_info, print_report, report_object, run_report, size_text, stamp_text
@@ -46,11 +46,30 @@ def verb_sim(subparsers) -> None:
                    'the number of CPUs')
     p.add_argument('--out', metavar='DIR', help='write DIR/ as a bag (metadata.yaml, '
                    'DIR_0.mcap) with figures/ and metrics.json')
+    _add_spec_line_option(p)
     p.set_defaults(func=_run_sim)
+
+
+def _add_spec_line_option(p) -> None:
+    from .spec import SPEC_OPS
+    p.add_argument('--spec-line', action='append', default=[], metavar='"METRIC OP BOUND"',
+                   help='judge the run on this line too (repeatable), e.g. '
+                   '"hunting_amplitude_deg <= 0" or "settling_time_s < 0.25"; OP one of '
+                   + ', '.join(SPEC_OPS) + "; a line on a metric the scenario's spec judges "
+                   'replaces its line')
+
+
+def _spec_lines(args) -> tuple:
+    from .spec import parse_spec_line, SpecError
+    try:
+        return tuple(parse_spec_line(text) for text in args.spec_line)
+    except SpecError as exc:
+        raise UserError(f'--spec-line: {exc}') from None
 
 
 def _run_sim(args) -> int:
     import dataclasses
+    lines = _spec_lines(args)
     from .scenarios import scenario
     from .sim import simulate
     sc = scenario(args.scenario, args.sensors)
@@ -84,7 +103,7 @@ def _run_sim(args) -> int:
         header['plant_differs'] = differences(channels, plants)
     if result.diverged:
         header['diverged'] = result.diverged
-    obj = report_object(header, result.channels, args.scenario)
+    obj = report_object(header, result.channels, args.scenario, lines)
     obj['warnings'] = result.meta['warnings'] + [str(w.message) for w in caught]
     if args.out:
         from .recorded_run import write_run
@@ -116,12 +135,13 @@ def verb_report(subparsers) -> None:
     p.add_argument('--namespace', metavar='NS', default=None,
                    help="the rig's namespace (tvc hil --namespace), when the bag holds several "
                    "rigs' topics; by default the one its topics show")
+    _add_spec_line_option(p)
     p.set_defaults(func=_run_report)
 
 
 def _run_report(args) -> int:
     ns = None if args.namespace is None else '/' + args.namespace.strip('/')
-    obj = run_report(args.bag, '' if ns == '/' else ns)
+    obj = run_report(args.bag, '' if ns == '/' else ns, _spec_lines(args))
     channels = obj.pop('_channels')
     if args.out:
         from .plots import save_figures
@@ -132,6 +152,124 @@ def _run_report(args) -> int:
         print(json.dumps(obj))
     else:
         print_report(obj)
+    return 0
+
+
+def verb_freqresp(subparsers) -> None:
+    from .controllers import CONTROLLER_KINDS
+    from .freqresp import DEFAULT_AMPLITUDES_DEG
+    from .params import CHANNEL_NAMES
+    p = subparsers.add_parser(
+        'freqresp', help='closed-loop frequency response (Bode) from sine dwells, offline',
+        description='Measure the closed-loop response of the nozzle angle to its reference '
+        'from sine dwells (tvc sim\'s plant and controller, the sine scenario\'s actuator: '
+        'Bn = 5 N m/rad, no dead-zone) at each frequency and amplitude; print the -3 dB '
+        'bandwidth, the -90 deg phase frequency, the resonance peak and the points. With '
+        '--out, also write bode.png and freqresp.json.')
+    p.add_argument('--controller', choices=CONTROLLER_KINDS[:3], default='smc')
+    p.add_argument('--sensors', choices=('realistic', 'ideal'), default='realistic')
+    p.add_argument('--params', metavar='FILE', help='YAML overrides, as tvc sim --params')
+    p.add_argument('--plant-params', metavar='FILE', help='the true plant, as tvc sim '
+                   '--plant-params (config/plant-realistic.yaml, say)')
+    p.add_argument('--amplitudes', type=number(float, 1e-4, 8.0, unit='deg'), nargs='+',
+                   default=list(DEFAULT_AMPLITUDES_DEG), metavar='DEG',
+                   help='dwell amplitudes (default 0.1 1)')
+    p.add_argument('--frequencies', type=number(float, 0.01, 400.0, unit='Hz'), nargs='+',
+                   default=None, metavar='HZ',
+                   help='dwell frequencies (default 24, log-spaced from 0.5 to 100 Hz)')
+    p.add_argument('--channel', choices=CHANNEL_NAMES, default='pitch',
+                   help='the channel measured (both run the dwell)')
+    p.add_argument('--rate', type=number(float, 100.0, 100000.0, unit='Hz'), default=1000.0,
+                   metavar='HZ', help='loop rate (default 1000); the reference is sampled at '
+                   'it')
+    p.add_argument('--seed', type=number(int, 0, SEED_MAX), default=0,
+                   help='seed of the sensor noise')
+    p.add_argument('--json', action='store_true', help='print exactly one JSON object')
+    p.add_argument('--out', metavar='DIR', help='write DIR/bode.png and DIR/freqresp.json')
+    p.add_argument('--bag', metavar='BAG', help='instead of simulating: the one dwell a '
+                   'recorded sine run holds (tvc hil --scenario sine, a --params file setting '
+                   'the period and amplitude), per channel')
+    p.add_argument('--namespace', metavar='NS', default=None,
+                   help="with --bag: the rig's namespace, as tvc report's")
+    p.set_defaults(func=_run_freqresp)
+
+
+def _run_freqresp_bag(args) -> int:
+    from .freqresp import dwell_of_run
+    from .recorded_run import read_run
+    ns = None if args.namespace is None else '/' + args.namespace.strip('/')
+    run = read_run(args.bag, '' if ns == '/' else ns)
+    points = {}
+    for name, ch in run.channels.items():
+        try:
+            pt = dwell_of_run(ch.t, ch.ref[:, 0], ch.state[:, 2])
+        except ValueError as exc:
+            raise UserError(f'{args.bag}: {name}: {exc}') from None
+        points[name] = {'frequency_hz': pt.frequency_hz, 'amplitude_deg': pt.amplitude_deg,
+                        'magnitude_db': pt.magnitude_db, 'phase_deg': pt.phase_deg}
+    obj = {'source': 'tvc freqresp', 'bag': os.path.abspath(args.bag),
+           'ground_truth': run.header.get('ground_truth'), 'points': points,
+           'warnings': run.warnings}
+    if args.json:
+        print(json.dumps(obj))
+        return 0
+    for name, pt in points.items():
+        print(f'{name}: {pt["frequency_hz"]:.4g} Hz, {pt["amplitude_deg"]:.4g} deg: '
+              f'|G| {pt["magnitude_db"]:.3f} dB, phase {pt["phase_deg"]:.2f} deg')
+    for w in run.warnings:
+        print(f'warning: {w}')
+    return 0
+
+
+def _run_freqresp(args) -> int:
+    if args.bag:
+        return _run_freqresp_bag(args)
+    from .freqresp import DEFAULT_FREQUENCIES_HZ, measure_frequency_response
+    from .scenarios import scenario
+    sc = scenario('sine', args.sensors)
+    channels = sc.channels
+    if args.params:
+        channels = apply_overrides_file(args.params, channels)
+    plants = apply_plant_overrides_file(args.plant_params, channels) if args.plant_params \
+        else None
+    freqs = tuple(sorted(set(args.frequencies or DEFAULT_FREQUENCIES_HZ)))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter('always')
+        responses = measure_frequency_response(
+            channels, controller=args.controller, plant_configs=plants, frequencies_hz=freqs,
+            amplitudes_deg=tuple(args.amplitudes), channel=args.channel, rate_hz=args.rate,
+            seed=args.seed, literal_gains=sc.literal_gains)
+    obj = {'source': 'tvc freqresp', 'controller': args.controller, 'sensors': args.sensors,
+           'channel': args.channel, 'rate_hz': args.rate, 'seed': args.seed,
+           'params': os.path.abspath(args.params) if args.params else None,
+           'plant_params': os.path.abspath(args.plant_params) if args.plant_params else None,
+           'responses': [r.as_dict() for r in responses],
+           'warnings': sorted({str(w.message) for w in caught})}
+    if args.out:
+        from .plots import save_bode
+        os.makedirs(args.out, exist_ok=True)
+        plant = os.path.basename(args.plant_params) if args.plant_params else "paper's plant"
+        obj['figure'] = save_bode(
+            [(f'{r.amplitude_deg:g} deg', r) for r in responses],
+            os.path.join(os.path.abspath(args.out), 'bode.png'),
+            f'{args.controller}, {plant}, {args.sensors} sensors: nozzle angle / reference')
+        with open(os.path.join(args.out, 'freqresp.json'), 'w', encoding='utf-8') as f:
+            json.dump(obj, f, indent=2)
+    if args.json:
+        print(json.dumps(obj))
+        return 0
+    for r in responses:
+        def hz(v):
+            return '-' if v is None else f'{v:.3g} Hz'
+        print(f'amplitude {r.amplitude_deg:g} deg: -3 dB bandwidth {hz(r.bandwidth_hz)}, '
+              f'-90 deg phase at {hz(r.phase_90_hz)}, resonance peak '
+              f'{r.resonance_peak_db:.2f} dB at {r.resonance_hz:.3g} Hz')
+        print(f'  {"f [Hz]":>9s} {"|G| [dB]":>9s} {"phase [deg]":>12s} {"saturated [%]":>14s}')
+        for f, m, ph, sat in zip(r.frequency_hz, r.magnitude_db, r.phase_deg,
+                                 r.saturated_pct):
+            print(f'  {f:9.4g} {m:9.3f} {ph:12.2f} {sat:14.1f}')
+    if args.out:
+        print(f'wrote {obj["figure"]}')
     return 0
 
 
@@ -273,8 +411,8 @@ def _run_bag_reindex(args) -> int:
     return 0
 
 
-_BUILTIN = {'sim': verb_sim, 'report': verb_report, 'interface': verb_interface,
-            'bag': verb_bag}
+_BUILTIN = {'sim': verb_sim, 'report': verb_report, 'freqresp': verb_freqresp,
+            'interface': verb_interface, 'bag': verb_bag}
 
 
 class _Parser(argparse.ArgumentParser):
