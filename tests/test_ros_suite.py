@@ -22,6 +22,8 @@ from tvc_core.recorded_run import read_run
 from tvc_core.scenarios import scenario
 from tvc_core.sim import simulate
 
+from conftest import recorded_so_far, wait_until
+
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = {'tvc_plant_node': 'plant_node', 'tvc_controller_node': 'controller_node',
             'tvc_autopilot_node': 'autopilot_node', 'tvc_bringup': 'recorder',
@@ -53,19 +55,12 @@ def realtime(tmp_path_factory):
     return hil(tmp_path_factory, 'realtime')
 
 
-def test_colcon_workspace_has_the_ros2_run_layout(tmp_path):
+def test_colcon_workspace_has_the_ros2_run_layout(colcon_workspace):
     """`colcon build` in ros2_ws/ installs each executable where `ros2 run` looks for it."""
-    base = tmp_path / 'ws'
-    proc = subprocess.run(
-        [str(Path(sys.executable).parent / 'colcon'), 'build', '--base-paths',
-         str(ROOT / 'ros2_ws' / 'src'), '--build-base', str(base / 'build'), '--install-base',
-         str(base / 'install'), '--event-handlers', 'console_direct-'],
-        cwd=str(tmp_path), capture_output=True, text=True, timeout=300,
-        env={**os.environ, 'COLCON_LOG_PATH': str(base / 'log')})
-    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
-    install = base / 'install'
+    install = colcon_workspace
     for pkg, exe in PACKAGES.items():
         assert (install / pkg / 'lib' / pkg / exe).is_file(), (pkg, exe)
+    for pkg in (*PACKAGES, 'tvc_ros', 'tvc_campaign'):
         assert (install / pkg / 'share' / pkg / 'package.xml').is_file()
         assert (install / pkg / 'share' / 'ament_index' / 'resource_index' / 'packages'
                 / pkg).is_file()
@@ -193,7 +188,8 @@ def test_replay_into_a_fresh_controller_reproduces_the_commands(lockstep, tmp_pa
     """Golden log through ROS: replay the sensor and reference topics into a new lockstep
     controller node and record what it commands."""
     out, _ = lockstep
-    from tvc_bringup.hil import Bringup, node_parameters
+    from tvc_bringup.processes import Bringup
+    from tvc_bringup.rig import node_parameters
     b = Bringup(str(tmp_path / 'replay'))
     channels = scenario('robust').channels
     try:
@@ -207,7 +203,11 @@ def test_replay_into_a_fresh_controller_reproduces_the_commands(lockstep, tmp_pa
         proc = tvc('replay', str(out), '--rate', '1', '--start-delay', '2', '--topics',
                    '/tvc/reference', '/tvc/motor/joint_states', '/tvc/nozzle/joint_states')
         assert proc.returncode == 0, proc.stderr[-2000:]
-        time.sleep(1.0)
+        # until the recorder has every answer on disk (it finishes a chunk every 0.5 s): a busy
+        # controller may still be answering the last samples when the replay ends
+        wait_until(lambda: recorded_so_far(tmp_path / 'replay') >= 20001, 120.0, lambda:
+                   f'{recorded_so_far(tmp_path / "replay")} of 20001 commands recorded',
+                   interval_s=0.5)
     finally:
         b.stop_all()
     new = joint_state_arrays_many(BagReader(str(tmp_path / 'replay')),

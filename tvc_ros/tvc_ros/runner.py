@@ -9,7 +9,7 @@ As ``demos/demo_nodes_py`` does: ``rclpy.init()``, spin, catch ``KeyboardInterru
   (a :class:`~tvc_core.errors.UserError`), end the process with one FATAL line naming the
   parameter (or the device) and exit status 2 -- no traceback.
 * The executor is rclpy's EventsExecutor (a fraction of the SingleThreadedExecutor's CPU for a
-  1 kHz loop; the README has the figures). Its ``spin()`` in rclpy 7.1.6
+  1 kHz loop; docs/ros2.md, Time). Its ``spin()`` in rclpy 7.1.6
   neither returns on SIGINT/SIGTERM nor on an exception in a callback, so it is spun in
   0.1 s slices with ``spin_until_future_complete``, which does both, and the signals are
   handled here rather than by rclpy. ``TVC_EXECUTOR=single`` selects the
@@ -135,6 +135,10 @@ def run(make_node: Callable[[], TvcNode], name: str, args: list[str] | None = No
         pass
     finally:
         if node is not None:
+            # stopping: a second SIGINT (ros2 launch repeats a terminal's Ctrl-C) must not end
+            # the process midway through its clean-up (the recorder closing its bag); ignored
+            # from here on, through the interpreter's exit (SIGTERM and SIGKILL still end it)
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
             node.destroy_node()
         rclpy.try_shutdown()
     return status
