@@ -128,3 +128,50 @@ def test_the_rig_own_nodes_are_those_of_its_namespace(tmp_path):
 def test_a_bag_of_tvc_sim_is_not_checked(tmp_path):
     rig_bag(tmp_path / 'run', source='tvc sim')
     assert bag_info(str(tmp_path / 'run'))['warnings'] == []
+
+
+# ---- accounting --------------------------------------------------------------------------------
+
+def accounted_bag(path, *, lost=(), first_at=0):
+    """Two seconds of commands of one controller session (1 kHz) and its counts on
+    /diagnostics every 0.5 s from ``first_at`` ms on; the commands of ``lost`` (indices) are not
+    recorded."""
+    token = session_token('/tvc_controller')
+    enc = cdr.JointStateEncoder(MOTORS, token)
+    from tvc_core.accounting import account_record
+    with BagWriter(path, custom_data={'tvc': json.dumps({'source': 'tvc hil'})}) as w:
+        w.add_topic(TORQUE_COMMAND_TOPIC, JS, RELIABLE)
+        w.add_topic('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', RELIABLE)
+        for i in range(2000):
+            t = T0 + i * 1_000_000
+            if i not in lost:
+                w.write(TORQUE_COMMAND_TOPIC, enc.encode(t, effort=[0.0, 0.0]), log_time_ns=t,
+                        publish_time_ns=t)
+            if i >= first_at and i % 500 == 499 or i == 1999:
+                r = account_record('tvc_controller', token, {TORQUE_COMMAND_TOPIC: i + 1}, t)
+                status = {'level': 0, 'name': r.name, 'message': r.message,
+                          'hardware_id': r.hardware_id,
+                          'values': [{'key': k, 'value': str(v)} for k, v in r.values.items()]}
+                w.write_message('/diagnostics', {
+                    'header': {'stamp': {'sec': t // 10**9, 'nanosec': t % 10**9}},
+                    'status': [status]}, log_time_ns=t + 1, publish_time_ns=t + 1)
+    return token
+
+
+def test_a_bag_that_misses_what_a_writer_published_is_incomplete(tmp_path):
+    token = accounted_bag(tmp_path / 'lossy', lost=set(range(700, 712)) | {1990})
+    warnings = bag_info(str(tmp_path / 'lossy'))['warnings']
+    assert warnings == [f'the bag is incomplete: {TORQUE_COMMAND_TOPIC} misses 13 of the 1500 '
+                        f'messages {token} published over 1.5 s'], warnings
+
+
+def test_a_bag_with_every_message_a_writer_counted_warns_of_nothing(tmp_path):
+    accounted_bag(tmp_path / 'full')
+    assert bag_info(str(tmp_path / 'full'))['warnings'] == []
+
+
+def test_what_was_published_before_the_recorder_heard_the_writer_is_not_missing(tmp_path):
+    """The first 600 commands went out before the recorder subscribed: only the counts after
+    its first message of the writer are compared."""
+    accounted_bag(tmp_path / 'late', lost=set(range(600)))
+    assert bag_info(str(tmp_path / 'late'))['warnings'] == []
