@@ -79,7 +79,9 @@ def test_the_loopback_profile_has_loopback_transports_only():
     root = _xml(FASTDDS_PROFILE)
     descriptors = root.findall(f'.//{NS}transport_descriptor')
     kinds = {d.findtext(f'{NS}type'): d for d in descriptors}
-    assert set(kinds) == {'UDPv4', 'SHM'}
+    # no shared memory: Fast DDS offers it to every process of the host, and an outside
+    # reader on it stalls the loop's writers (tests/test_outside_readers.py)
+    assert set(kinds) == {'UDPv4'}
     assert [a.text for a in kinds['UDPv4'].iter(f'{NS}address')] == ['127.0.0.1']
     rtps = root.find(f'.//{NS}participant/{NS}rtps')
     assert rtps.findtext(f'{NS}useBuiltinTransports') == 'false'

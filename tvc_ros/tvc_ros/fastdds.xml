@@ -5,8 +5,17 @@
   fastdds_subnet.xml instead: tvc_ros.runner.ros_environment). ROS 2 QoS (reliability, history,
   depth, durability) still comes from ROS.
 
-  Loopback only. Every socket binds 127.0.0.1: UDPv4 whitelisted to the loopback address, plus
-  shared memory, and none of Fast DDS's built-in transports. Discovery is unicast to 127.0.0.1
+  Loopback only. Every socket binds 127.0.0.1: UDPv4 whitelisted to the loopback address and
+  none of Fast DDS's built-in transports; no shared memory either. Fast DDS offers its
+  shared-memory transport to every participant on the host alike (it cannot be kept to the
+  rig's own processes), and an outside reader on it (`ros2 topic echo` or a plotting script
+  in ROS 2's defaults) reaches into the writers of the loop: one suspended (Ctrl-Z) or killed
+  made the drive stall many times a run (docs/safety.md, "Outside readers"). Over UDP a reader
+  that stops reading costs a writer nothing: its socket buffer fills and the kernel drops the
+  rest. The sockets ask for 4 MiB buffers (the kernel caps them at net.core.rmem_max and
+  wmem_max) instead of the kernel's default 208 KiB, which holds about 35 ms of the loop's
+  traffic: a recorder that falls behind for longer would lose messages the shared memory's
+  segment used to hold. Discovery is unicast to 127.0.0.1
   (the first 32 participants of the domain on this machine) and nothing is multicast. The
   processes run with ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT so that rmw_fastrtps applies
   this profile as it is: its LOCALHOST mode (rmw_fastrtps 8.4, participant.cpp) adds a UDPv4
@@ -33,21 +42,18 @@
       <transport_descriptor>
         <transport_id>tvc_udp_loopback</transport_id>
         <type>UDPv4</type>
+        <sendBufferSize>4194304</sendBufferSize>
+        <receiveBufferSize>4194304</receiveBufferSize>
         <maxInitialPeersRange>32</maxInitialPeersRange>
         <interfaceWhiteList>
           <address>127.0.0.1</address>
         </interfaceWhiteList>
-      </transport_descriptor>
-      <transport_descriptor>
-        <transport_id>tvc_shm</transport_id>
-        <type>SHM</type>
       </transport_descriptor>
     </transport_descriptors>
     <participant profile_name="tvc_default_participant" is_default_profile="true">
       <rtps>
         <userTransports>
           <transport_id>tvc_udp_loopback</transport_id>
-          <transport_id>tvc_shm</transport_id>
         </userTransports>
         <useBuiltinTransports>false</useBuiltinTransports>
         <builtin>

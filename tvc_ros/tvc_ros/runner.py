@@ -66,7 +66,7 @@ def ros_environment(env: MutableMapping[str, str] | None = None) -> MutableMappi
 
     By default (``ROS_AUTOMATIC_DISCOVERY_RANGE`` unset or ``LOCALHOST``) DDS stays on the
     loopback interface: Fast DDS gets the suite's loopback profile (fastdds.xml: every socket
-    on 127.0.0.1, shared memory, discovery by unicast to 127.0.0.1) and the range
+    on 127.0.0.1, no shared memory, discovery by unicast to 127.0.0.1) and the range
     ``SYSTEM_DEFAULT``, which lets rmw_fastrtps apply the profile as it is -- its own
     ``LOCALHOST`` mode adds a UDP transport on every interface. ``SUBNET`` (or
     ``SYSTEM_DEFAULT``) opens the rig to other hosts on purpose, with fastdds_subnet.xml. Both
