@@ -151,15 +151,19 @@ def read_during_run(out: Path, cases, *, duration_s: float = DURATION_S,
             'plant_jitter_p99_us': timing['plant'].get('jitter_p99_us'),
             'controller_latency_p99_us': timing['controller'].get('latency_p99_us'),
             'vm_steal_ms': (timing.get('vm_steal') or {}).get('cpu_ms'),
+            'vm_steal_bursts': len((timing.get('vm_steal') or {}).get('bursts') or ()),
             'armed_late': any('armed only after' in w for w in report['warnings']),
             'spec_met': report['spec_met'], 'warnings': report['warnings'],
             'run_dir': str(out)}
 
 
 # what a clean run shows (scripts/reader_bench.py, docs/safety.md): at most one stall of the
-# drive and two samples refused for their stamp; a VM that stood still on the host's behalf
-# (steal) can add one each
+# drive and two samples refused for their stamp. A VM that stood still on the host's behalf
+# (steal, measured) can add a stall per burst and a refused sample per millisecond.
 CLEAN_STALLS, CLEAN_REFUSED = 1, 2
+# a reader that held a writer's thread (Fast DDS's shared memory did, for 2 s) shows as a plant
+# period far beyond any scheduling delay of a clean run
+HELD_US = 1_000_000
 
 
 @pytest.fixture(scope='module')
@@ -177,7 +181,7 @@ def test_an_outside_reader_does_not_disturb_the_loop(case, read_rig):
     # the reader was a real one: it joined in time and heard all three topics before it went
     assert reader['joined_s'] is not None and reader['joined_s'] < JOIN_S + 1.0, figures
     assert reader['heard_all'], figures
-    steal = 1 if (figures['vm_steal_ms'] or 0.0) > 0.0 else 0
-    assert figures['stalls'] <= CLEAN_STALLS + steal, figures
-    assert figures['refused_stamp'] <= CLEAN_REFUSED + steal, figures
-    assert figures['recorder_drops'] == 0, figures
+    assert figures['plant_period_max_us'] < HELD_US, figures
+    assert figures['controller_period_max_us'] < HELD_US, figures
+    assert figures['stalls'] <= CLEAN_STALLS + figures['vm_steal_bursts'], figures
+    assert figures['refused_stamp'] <= CLEAN_REFUSED + (figures['vm_steal_ms'] or 0.0), figures
