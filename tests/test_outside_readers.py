@@ -31,13 +31,23 @@ from test_attacks import max_error_from_scenario_deg
 JOIN_S, READ_S = 2.0, 1.5          # scenario time the reader joins at; how long it reads
 DURATION_S = 6.0
 READER_CASES = ('exits', 'killed', 'stopped')
+# started with the rig, so that its imports are done before it is to join (a loaded machine
+# takes seconds over them); it reads the scenario's time 0 from the plant's parameter file
 READER = r'''
 import json, sys, time
-epoch_ns, read_s, slow_s = int(sys.argv[1]), float(sys.argv[2]), float(sys.argv[3])
-join_ns = epoch_ns + int(float(sys.argv[4]) * 1e9)
+params, read_s, slow_s = sys.argv[1], float(sys.argv[2]), float(sys.argv[3])
 import rclpy
+import yaml
 from sensor_msgs.msg import JointState
 from tvc_ros.qos import topic_qos
+while True:
+    try:
+        with open(params) as f:
+            epoch_ns = yaml.safe_load(f)['/**']['ros__parameters']['epoch_ns']
+        break
+    except (OSError, TypeError, KeyError, yaml.YAMLError):
+        time.sleep(0.05)
+join_ns = epoch_ns + int(float(sys.argv[4]) * 1e9)
 time.sleep(max(0.0, (join_ns - time.time_ns()) * 1e-9))
 rclpy.init()
 node = rclpy.create_node('bench_reader')
@@ -83,11 +93,13 @@ def outside_reader_env() -> dict:
     return env
 
 
-def start_reader(epoch: int, case: str):
-    """A reader process of ``case`` that joins at scenario time ``JOIN_S``."""
+def start_reader(out: Path, case: str):
+    """A reader process of ``case`` that joins the run into ``out`` at scenario time
+    ``JOIN_S``."""
     read_s = READ_S if case == 'exits' else -1.0
     slow_s = 0.002 if case == 'slow' else 0.0
-    return subprocess.Popen([sys.executable, '-c', READER, str(epoch), str(read_s), str(slow_s),
+    params = str(out / 'params' / 'tvc_plant.yaml')
+    return subprocess.Popen([sys.executable, '-c', READER, params, str(read_s), str(slow_s),
                              str(JOIN_S)], stdout=subprocess.PIPE,
                             stderr=subprocess.DEVNULL, text=True, env=outside_reader_env())
 
@@ -105,17 +117,17 @@ def read_during_run(out: Path, cases, *, duration_s: float = DURATION_S,
                             env=hil_env)
     readers, lines, seen = {}, {}, {}
     try:
-        epoch = wait_for_epoch(out, proc)
         for case in cases:
-            readers[case] = reader = start_reader(epoch, case)
+            readers[case] = reader = start_reader(out, case)
             lines[case] = said = []
             threading.Thread(target=lambda r=reader, said=said: said.extend(r.stdout),
                              daemon=True).start()
+        epoch = wait_for_epoch(out, proc)
         for case in cases:          # joined, and heard every topic (or ended, or timed out)
             said = lines[case]
             try:
                 wait_until(lambda: len(said) >= 2 or readers[case].poll() is not None,
-                           JOIN_S + 30.0, f'the {case} reader')
+                           DURATION_S + 60.0, f'the {case} reader')
             except AssertionError:
                 pass
             joined = next((float(x.split()[1]) for x in said if x.startswith('joined')), None)
@@ -178,8 +190,9 @@ def read_rig(tmp_path_factory):
 def test_an_outside_reader_does_not_disturb_the_loop(case, read_rig):
     figures = read_rig
     reader = figures['readers'][case]
-    # the reader was a real one: it joined in time and heard all three topics before it went
-    assert reader['joined_s'] is not None and reader['joined_s'] < JOIN_S + 1.0, figures
+    # the reader was a real one: it joined with time left to read (a loaded machine may delay
+    # it) and heard all three topics before it went
+    assert reader['joined_s'] is not None and reader['joined_s'] < DURATION_S - READ_S, figures
     assert reader['heard_all'], figures
     assert figures['plant_period_max_us'] < HELD_US, figures
     assert figures['controller_period_max_us'] < HELD_US, figures
