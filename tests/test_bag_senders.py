@@ -175,3 +175,15 @@ def test_what_was_published_before_the_recorder_heard_the_writer_is_not_missing(
     its first message of the writer are compared."""
     accounted_bag(tmp_path / 'late', lost=set(range(600)))
     assert bag_info(str(tmp_path / 'late'))['warnings'] == []
+
+
+def test_a_loop_that_stood_still_is_named_in_the_warnings():
+    from tvc_bringup.hil_report import long_period_warnings
+    assert long_period_warnings({'plant': {'period_max_us': 2013321.7, 'work_max_us': 300.0},
+                                 'controller': {'period_max_us': 8700.0}}) == [
+        'the plant (the drive) stood still for 2013 ms once (its longest period): its process '
+        'or the host was held, not its work']
+    assert long_period_warnings({'controller': {'period_max_us': 334202.7,
+                                                'work_max_us': 330000.0}}) == [
+        'the controller stood still for 334 ms once (its longest period): its own work took '
+        '330 ms']
