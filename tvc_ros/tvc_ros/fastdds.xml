@@ -13,9 +13,8 @@
   made the drive stall many times a run (docs/safety.md, "Outside readers"). Over UDP a reader
   that stops reading costs a writer nothing: its socket buffer fills and the kernel drops the
   rest. The sockets ask for 4 MiB buffers (the kernel caps them at net.core.rmem_max and
-  wmem_max) instead of the kernel's default 208 KiB, which holds about 35 ms of the loop's
-  traffic: a recorder that falls behind for longer would lose messages the shared memory's
-  segment used to hold. Discovery is unicast to 127.0.0.1
+  wmem_max) instead of the kernel's default 208 KiB, with which a recorder on a loaded machine
+  lost a third of the loop's messages. Discovery is unicast to 127.0.0.1
   (the first 32 participants of the domain on this machine) and nothing is multicast. The
   processes run with ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT so that rmw_fastrtps applies
   this profile as it is: its LOCALHOST mode (rmw_fastrtps 8.4, participant.cpp) adds a UDPv4
