@@ -14,7 +14,7 @@
   that stops reading costs a writer nothing: its socket buffer fills and the kernel drops the
   rest. The sockets ask for 4 MiB buffers (the kernel caps them at net.core.rmem_max and
   wmem_max) instead of the kernel's default 208 KiB, with which a recorder on a loaded machine
-  lost a third of the loop's messages. Discovery is unicast to 127.0.0.1
+  lost 14,000-40,000 messages of a 6 s run. Discovery is unicast to 127.0.0.1
   (the first 32 participants of the domain on this machine) and nothing is multicast. The
   processes run with ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT so that rmw_fastrtps applies
   this profile as it is: its LOCALHOST mode (rmw_fastrtps 8.4, participant.cpp) adds a UDPv4
