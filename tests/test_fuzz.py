@@ -46,8 +46,9 @@ any_float = st.floats(allow_nan=True, allow_infinity=True)
 nasty_floats = st.one_of(any_float, st.sampled_from([math.nan, math.inf, -math.inf, 1e308,
                                                      -1e308, 5e-324, -0.0, 0.0]))
 FIELDS = dict(describe(ChannelConfig))                     # 'smc.k' -> dataclasses.Field
+# (the plug-in laws' sections are given under their own names, none is installed here)
 SECTIONS = {f.name: type(getattr(ChannelConfig(), f.name))
-            for f in dataclasses.fields(ChannelConfig)}
+            for f in dataclasses.fields(ChannelConfig) if not f.metadata.get('law_sections')}
 SECTION_FIELDS = {s: {f.name: f for f in dataclasses.fields(c)} for s, c in SECTIONS.items()}
 
 

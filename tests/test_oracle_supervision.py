@@ -221,7 +221,8 @@ def test_a_law_that_computes_a_non_finite_torque_faults_the_channel():
     cc.law.gamma1 = math.nan
     out = cc.step(live(20))
     assert out.torque_nm == 0.0 and cc.state == FAULT
-    assert cc.reason == 'controller computed a non-finite torque'
+    assert cc.reason.startswith("controller 'smc' computed a non-finite torque (nan) at the "
+                                'sample stamped ')
 
 
 def test_a_fault_resets_the_law_on_the_next_arm():

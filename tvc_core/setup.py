@@ -25,5 +25,9 @@ setup(
         'console_scripts': [
             'tvc = tvc_core.cli:main',
         ],
+        # the industrial baseline, installed as a user's law would be
+        'tvc.controllers': [
+            'cascade = tvc_core.cascade:CascadeController',
+        ],
     },
 )

@@ -13,9 +13,9 @@ import os
 import re
 from dataclasses import dataclass
 
-from tvc_core.controllers import HIL_CONTROLLER_KINDS
+from tvc_core.controllers import check_hil_name
 from tvc_core.errors import UserError
-from tvc_core.options import add_run_options, check_workload, number
+from tvc_core.options import add_run_options, check_workload, law_name, number
 from tvc_core.recorded_run import run_name
 from tvc_core.scenarios import scenario
 
@@ -33,8 +33,10 @@ REALTIME_LONG_S = 60.0     # realtime runs longer than this need --long
 
 def add_hil_arguments(p: argparse.ArgumentParser) -> None:
     """The options of ``tvc hil`` on its sub-parser ``p``."""
-    add_run_options(p, HIL_CONTROLLER_KINDS, 'smc: the sliding-mode controller (default); '
-                    'smc-sign: with a sign() switching term; pid: the PID baseline')
+    add_run_options(p, law_name(check_hil_name), 'smc: the sliding-mode controller '
+                    '(default); smc-sign: with a sign() switching term; pid: the PID baseline; '
+                    'or a law installed in the tvc.controllers entry-point group (tvc '
+                    "controllers lists them), or one named 'module:Class'")
     p.set_defaults(rate=None)          # 1000 Hz, or CANOPEN_RATE_HZ with --drive canopen
     p.add_argument('--clock', choices=('realtime', 'lockstep'), default='realtime')
     p.add_argument('--out', metavar='DIR', help='run directory (default bags/<run>)')

@@ -24,7 +24,7 @@ from typing import Callable, Mapping
 
 import yaml
 
-from tvc_core.controllers import HIL_CONTROLLER_KINDS
+from tvc_core.controllers import check_hil_name
 from tvc_core.errors import UserError
 from tvc_core.interface import rig_topic_regex
 from tvc_core.params import apply_overrides, CHANNEL_NAMES
@@ -55,7 +55,9 @@ ARGUMENTS = (
              'time; the run ends when duration_s is simulated)', ('realtime', 'lockstep')),
     Argument('duration_s', '0.0', 'lockstep: simulated seconds to run, then stop (0 = until '
              'Ctrl-C)'),
-    Argument('controller', 'smc', 'the control law', HIL_CONTROLLER_KINDS),
+    Argument('controller', 'smc', "the control law: smc, smc-sign, pid, a law installed in "
+             "the tvc.controllers entry-point group (tvc controllers lists them) or "
+             "'module:Class'"),
     Argument('plant', 'true', 'false when a real drive publishes the sensors (realtime only)'),
     Argument('record', 'true', 'record the run (false: no recorder at all)'),
     Argument('recorder', 'tvc', "'tvc' (the suite's recorder) or 'rosbag2' (ros2 bag record "
@@ -160,6 +162,7 @@ def plan_rig(values: Mapping[str, str], config_dir: Callable[[str], str], *,
             raise UserError(f'{a.name}:={args[a.name]!r}: expected one of '
                             + ', '.join(a.choices))
     clock, controller = args['clock_mode'], args['controller']
+    check_hil_name(controller)            # LawError: one line, a UserError
     lockstep = clock == 'lockstep'
     try:
         duration_s = float(args['duration_s'])

@@ -43,6 +43,8 @@ def node_parameters(node: str, channels: dict[str, ChannelConfig], extra: dict) 
         if sections:
             params[ch] = {sec: {k: v for k, v in tree[sec].items()
                                 if f'{sec}.{k}' not in excluded} for sec in sections}
+            if node == 'tvc_controller':      # and the sections of plug-in laws it was given
+                params[ch].update((sec, tree[sec]) for sec, _ in channels[ch].laws.values)
     return {PARAMETER_FILE_KEY: {'ros__parameters': params}}
 
 

@@ -50,8 +50,11 @@ from tvc_core.sim import (ChannelStepConstants, HISTORY_COLUMNS, period_ns, SimR
                           SimulatedChannel)
 from tvc_core.supervision import DISARMED, SensorSupervisor, SupervisorConstants
 
-__all__ = ['KERNEL_FIELDS', 'run_channels_compiled', 'simulate_compiled', 'unsupported',
+__all__ = ['KERNEL_LAWS', 'KERNEL_FIELDS', 'run_channels_compiled', 'simulate_compiled', 'unsupported',
            'warm_up']
+
+# The laws the kernel mirrors (by name); a channel of any other law runs the scalar loop.
+KERNEL_LAWS = ('smc', 'smc-sign', 'pid')
 
 # The parameters whose effect the kernel implements, section by section of ChannelConfig: what
 # params.py had when the kernel was written. A parameter not listed here (added since), or a
@@ -81,6 +84,7 @@ KERNEL_FIELDS = {
                    'max_reference_accel_rad_s2', 'max_motor_rate_rad_s', 'max_disagreement_rad',
                    'frozen_samples'),
     'effects': (),      # the real EMA's effects: the scalar EffectsPlant integrates them
+    'laws': ('values',),  # plug-in laws' sections: the laws of KERNEL_LAWS never read them
 }
 
 _LAW_SMC, _LAW_PID = 0, 1
@@ -148,7 +152,7 @@ def unsupported(cfg: ChannelConfig) -> list[str]:
 def _mirrored(loop, ctrl) -> bool:
     """Whether the channel's objects are exactly the classes this kernel mirrors."""
     return (type(loop) is SimulatedChannel and type(loop.plant) is ChannelPlant
-            and type(loop.sensors) is ChannelSensors and ctrl.kind in ('smc', 'smc-sign', 'pid')
+            and type(loop.sensors) is ChannelSensors and ctrl.kind in KERNEL_LAWS
             and type(ctrl.law) in (SlidingModeController, PidController)
             and type(ctrl.supervisor) is SensorSupervisor and type(ctrl.tracker) is
             ReferenceTracker and ctrl.state == DISARMED and ctrl.auto_arm

@@ -41,7 +41,7 @@ from typing import Any
 
 import numpy as np
 
-from tvc_core.controllers import CONTROLLER_KINDS
+from tvc_core.controllers import check_name, LawError
 from tvc_core.options import SEED_MAX
 from tvc_core.params import (apply_overrides, ChannelConfig, CHANNEL_NAMES, ParameterError,
                              PLANT_SECTIONS, read_yaml)
@@ -140,10 +140,16 @@ def parse_spec(data: Any, source: str = '') -> CampaignSpec:
     if isinstance(controllers, str):
         controllers = [controllers]
     if not (isinstance(controllers, list) and controllers
-            and all(c in CONTROLLER_KINDS for c in controllers)
+            and all(isinstance(c, str) for c in controllers)
             and len(set(controllers)) == len(controllers)):
         raise ParameterError(f'controllers = {controllers!r}: expected a list of distinct '
-                             'names from ' + ', '.join(CONTROLLER_KINDS))
+                             "names of laws (tvc controllers lists them) or 'module:Class'")
+    for c in controllers:
+        try:
+            check_name(c)
+        except LawError as exc:
+            raise ParameterError(f'controllers = {controllers!r}: expected a list of distinct '
+                                 f'names of laws; {exc}') from None
     runs = _integer('runs', data.get('runs', 100), 1, 10_000_000)
     seed = _integer('seed', data.get('seed', 0), 0, SEED_MAX)
     duration = data.get('duration_s')
@@ -178,7 +184,7 @@ def parse_spec(data: Any, source: str = '') -> CampaignSpec:
             simulate(nominal, plant_configs=plants, controller=controller, duration_s=1e-3,
                      literal_gains=scenario_of(spec.scenario).literal_gains,
                      record_adaptive=False)
-        except ParameterError as exc:
+        except (ParameterError, LawError) as exc:
             raise ParameterError(f'run 0 ({controller}): {exc}') from None
     return spec
 
@@ -243,4 +249,6 @@ def draw(spec: CampaignSpec, run: int) -> tuple[dict, int]:
 def nominal_channels(spec: CampaignSpec) -> dict:
     """The channels of the spec's scenario with its ``params``: what the controllers are given,
     and what each run's draws change for the plant."""
+    for name in spec.controllers:     # a law named module:Class declares its section on import
+        check_name(name)              # (in a worker process too)
     return apply_overrides(spec.params, _scenario_channels(spec.scenario, spec.sensors))

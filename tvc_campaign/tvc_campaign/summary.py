@@ -86,6 +86,11 @@ def print_summary(summary: dict, stream=None) -> None:
     for name, s in summary['controllers'].items():
         print(f'{name}: ' + '; '.join(f'{line} {100.0 * r:.1f} %' for line, r in
                                       s['spec_lines'].items() if r is not None), file=stream)
+        engines = s.get('engines', {})
+        from .kernel import KERNEL_LAWS
+        if engines.get('scalar') and name not in KERNEL_LAWS:
+            print(f'  ran on the scalar engine ({engines["scalar"]} runs): the compiled kernel '
+                  f'knows only {", ".join(KERNEL_LAWS)}', file=stream)
         for w in s['worst'][:3]:
             state = 'pass' if w['pass'] else 'FAIL ' + ', '.join(w['failed'])
             plant = ', '.join(f'{k} {v:.4g}' if isinstance(v, float) else f'{k} {v}'

@@ -26,6 +26,7 @@ hand. After a data fault only ``~/arm`` drives again. Arming is refused while th
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -36,7 +37,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from tvc_core.cdr import JointStateEncoder
 from tvc_core.controller_loop import ControllerLoop
-from tvc_core.controllers import HIL_CONTROLLER_KINDS
+from tvc_core.controllers import check_hil_name, resolve
 from tvc_core.interface import (CONTROLLER_STATE_TOPIC, controller_state_names,
                                 DIAGNOSTICS_TOPIC, DRIVE_COMMANDER_TOPIC, motor_joint,
                                 MOTOR_STATES_TOPIC, nozzle_joint, NOZZLE_STATES_TOPIC,
@@ -59,9 +60,11 @@ class ControllerNode(TvcNode):
     def __init__(self, defaults=None, **node_kwargs) -> None:
         super().__init__('tvc_controller', **node_kwargs)
         base = defaults or scenario('robust').channels
-        kind = declare(self, 'controller', 'smc', "'smc' (sliding mode, continuous), "
-                       "'smc-sign' (with a sign() term) or 'pid' (baseline)",
-                       choices=HIL_CONTROLLER_KINDS)
+        kind = check_hil_name(declare(
+            self, 'controller', 'smc', "'smc' (sliding mode, continuous), 'smc-sign' (with a "
+            "sign() term), 'pid' (baseline), a law installed in the tvc.controllers entry-point "
+            "group or 'module:Class'"))
+        law = resolve(kind)
         self.rate_hz = declare(self, 'rate_hz', 1000.0, 'control rate [Hz]', low=1.0,
                                high=100000.0)
         self.clock_mode = declare(self, 'clock_mode', 'realtime', "'realtime' (timer on the "
@@ -87,13 +90,20 @@ class ControllerNode(TvcNode):
                                   'on exit')
         self.lockstep = self.clock_mode == 'lockstep'
         self.params = channel_parameter_sets(self, 'tvc_controller', base)
+        # a plug-in law's own section, read-only: <channel>.<section>.<field>
+        section = law.params_section if law.Params is not None and \
+            law.params_section not in ('smc', 'pid') else None
+        self.law_params = [] if section is None else [
+            ParameterSet(self, law.Params, f'{ch}.{section}.',
+                         base[ch].laws.get(section) or law.Params()) for ch in CHANNEL_NAMES]
+        self.law_section = section
         inputs = ParameterSet(self, InputParams, 'input.', InputParams()).value
         self.max_per_tick = inputs.max_messages_per_tick
         self.period_s = 1.0 / self.rate_hz
         motors = [motor_joint(ch) for ch in CHANNEL_NAMES]
         sets = base[CHANNEL_NAMES[0]].smc.fuzzy_sets
         self.loop = ControllerLoop(
-            kind, [ps.value for ps in self.params], CHANNEL_NAMES, motors,
+            kind, self._configs(), CHANNEL_NAMES, motors,
             [nozzle_joint(ch) for ch in CHANNEL_NAMES], self.period_s, inputs, self.token,
             lockstep=self.lockstep, auto_arm=auto_arm, delay_samples=delay,
             reference_period_ns=int(round(1e9 * ref_period_s)),
@@ -134,11 +144,20 @@ class ControllerNode(TvcNode):
             self.create_cycle_timer(self.period_s, int(cycle_phase * self.period_s * 1e9),
                                     self._tick)
         self.create_timer(0.5, self._publish_diagnostics, clock=self.steady)
-        self.get_logger().info(f'{kind} at {self.rate_hz:g} Hz, {self.clock_mode}, auto_arm '
+        self.get_logger().info(f'law {kind} ({law.__module__}:{law.__qualname__}) at '
+                               f'{self.rate_hz:g} Hz, {self.clock_mode}, auto_arm '
                                f'{auto_arm}, identity {self.token}')
 
+    def _configs(self) -> list:
+        """The channels' configurations from the parameters (with the law's own section)."""
+        configs = [ps.value for ps in self.params]
+        if self.law_section is None:
+            return configs
+        return [dataclasses.replace(cfg, laws=cfg.laws.with_section(self.law_section, lp.value))
+                for cfg, lp in zip(configs, self.law_params)]
+
     def _apply_parameters(self) -> None:
-        self.loop.reconfigure([ps.value for ps in self.params])
+        self.loop.reconfigure(self._configs())
 
     # ---- inputs ------------------------------------------------------------------------------
     def _offer(self, which: str, data: bytes, now_ns: int, now_s: float) -> None:

@@ -19,7 +19,7 @@ import sys
 import warnings
 
 from .errors import BagError, UserError
-from .options import add_run_options, check_workload, number
+from .options import add_run_options, check_workload, law_name, number
 from .params import apply_overrides_file, apply_plant_overrides_file, differences, \
     ParameterError
 from .report import bag_info, print_report, report_object, run_report, size_text, stamp_text
@@ -28,15 +28,18 @@ __all__ = ['main', 'build_parser']
 
 
 def verb_sim(subparsers) -> None:
-    from .controllers import CONTROLLER_KINDS
+    from .controllers import check_name
     p = subparsers.add_parser(
         'sim', help='run a scenario closed loop, offline, and print its metrics',
         description='Run one of the paper\'s experiments on both channels offline (plant, '
         'sensors and controller in one process, the same code the ROS nodes run) and print '
         'the metrics. With --out, also write the run as a rosbag2 MCAP bag and figures.')
-    add_run_options(p, CONTROLLER_KINDS, 'smc: the sliding-mode controller (default); '
+    add_run_options(p, law_name(check_name),
+                    'smc: the sliding-mode controller (default); '
                     'smc-sign: the same with a sign() switching term; pid: the PID baseline; '
-                    'smc-literal: the law exactly as printed in the paper (unstable)')
+                    'smc-literal: the law exactly as printed in the paper (unstable); or a '
+                    "law installed in the tvc.controllers entry-point group (tvc controllers "
+                    "lists them), or one named 'module:Class'")
     p.add_argument('--substeps', type=number(int, 2, 4096), default=64,
                    help='exact sub-intervals of a sample in which the plant changes region '
                    '(with effects on, their local error tolerances scale as 64 / N)')
@@ -132,6 +135,47 @@ def _run_report(args) -> int:
         print(json.dumps(obj))
     else:
         print_report(obj)
+    return 0
+
+
+def verb_controllers(subparsers) -> None:
+    p = subparsers.add_parser(
+        'controllers', help='list the control laws a controller may be named by',
+        description='List the built-in control laws and those installed in the '
+        'tvc.controllers entry-point group, with the class each names and its parameter '
+        "section. A law not installed is named 'module:Class'; --check NAME builds it on the "
+        'robust scenario to show it keeps the interface.')
+    p.add_argument('--check', metavar='LAW', help='resolve and build LAW (a name or '
+                   "'module:Class'), or say in one line why not")
+    p.add_argument('--json', action='store_true', help='print exactly one JSON object')
+    p.set_defaults(func=_run_controllers)
+
+
+def _run_controllers(args) -> int:
+    from .controllers import available_laws, make_controller, resolve
+    from .scenarios import scenario
+    laws = {}
+    names = list(available_laws().items())
+    if args.check:
+        names = [(args.check, None)]
+    for name, where in names:
+        try:
+            cls = resolve(name)
+            if args.check:
+                make_controller(name, scenario('robust').channels['pitch'], 1e-3)
+            laws[name] = {'class': where or f'{cls.__module__}:{cls.__qualname__}',
+                          'params_section': cls.params_section, 'hil': name != 'smc-literal'}
+        except UserError as exc:
+            if args.check:
+                raise
+            laws[name] = {'class': where, 'error': str(exc)}
+    if args.json:
+        print(json.dumps({'controllers': laws}))
+        return 0
+    for name, d in laws.items():
+        text = d.get('error') or (d['class'] + (f", section {d['params_section']}"
+                                                if d['params_section'] else ''))
+        print(f'{name:14s} {text}' + ('' if d.get('hil', True) else ' (offline only)'))
     return 0
 
 
@@ -274,7 +318,7 @@ def _run_bag_reindex(args) -> int:
 
 
 _BUILTIN = {'sim': verb_sim, 'report': verb_report, 'interface': verb_interface,
-            'bag': verb_bag}
+            'bag': verb_bag, 'controllers': verb_controllers}
 
 
 class _Parser(argparse.ArgumentParser):

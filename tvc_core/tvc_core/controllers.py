@@ -13,6 +13,11 @@ All three take a :class:`~tvc_core.sensors.SensorSample` and the reference (angl
 acceleration) at the sample time and return the motor torque to apply, saturated at the
 drive's limit. The command computed at sample k is applied from sample k+1 on (one sample of
 computation delay); the observers account for it.
+
+Every law, these and a user's, keeps the interface of :class:`ControlLaw` and is built by
+:func:`make_controller` from its name (:func:`resolve`): a built-in kind of
+:data:`CONTROLLER_KINDS`, a law installed in the entry-point group ``tvc.controllers``, or a
+``module:Class`` spelling (:mod:`tvc_core.plugins`). docs/control-laws.md shows how to write one.
 """
 
 from __future__ import annotations
@@ -20,15 +25,18 @@ from __future__ import annotations
 import math
 import dataclasses
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, ClassVar, NamedTuple
 
-from . import fpmath
+from . import fpmath, plugins
 from .fuzzy import FuzzyFriction
 from .model import ActuatorConstants
-from .params import ActuatorParams, ChannelConfig, PidGains, SmcGains
+from .params import ActuatorParams, ChannelConfig, from_mapping, ParameterError, PidGains, \
+    SmcGains
+from .plugins import LawError
 from .sensors import SensorSample
 
-__all__ = ['ControlOutput', 'MotorObserver', 'SlidingModeController', 'PaperGains',
+__all__ = ['ControlLaw', 'LawContext', 'LawError', 'resolve', 'available_laws', 'law_params',
+           'check_hil_name', 'check_name', 'ControlOutput', 'MotorObserver', 'SlidingModeController', 'PaperGains',
            'PaperLiteralController', 'PidController', 'INTERNAL_NAMES', 'CONTROLLER_KINDS',
            'HIL_CONTROLLER_KINDS', 'make_controller', 'gains_of', 'ObserverConstants',
            'SmcConstants', 'PidConstants']
@@ -63,6 +71,117 @@ class ControlOutput(NamedTuple):
 
     def as_dict(self) -> dict:
         return dict(zip(INTERNAL_NAMES, self.internals))
+
+
+@dataclass(frozen=True)
+class LawContext:
+    """What a law is built from (:meth:`ControlLaw.build`): fixed for the law's life.
+
+    Parameters
+    ----------
+    name : str
+        The name the law was asked by (``'cascade'``, ``'my_pkg.laws:MyLaw'``).
+    config : ChannelConfig
+        The channel's nominal parameters: the law's model of the plant (``actuator``), the
+        sensors' rate, and every section of the file, its own included (``config.laws``).
+        The true plant may differ (``--plant-params``, a campaign's draws); the law never
+        sees it.
+    period_s : float
+        The control period T [s]: :meth:`ControlLaw.update` is called once per period, at
+        every sensor sample.
+    delay_samples : int
+        Samples between a command's computation and its application (1: the command computed
+        at sample k acts from sample k+1 on).
+    literal_gains : PaperGains or None
+        The scenario's gains of ``smc-literal`` (only that law reads them).
+    """
+
+    name: str
+    config: ChannelConfig
+    period_s: float
+    delay_samples: int = 1
+    literal_gains: Any = None
+
+
+class ControlLaw:
+    """The interface every control law of one channel keeps, built-in or a user's.
+
+    A law is a class; the suite builds one per channel with :meth:`build` and then, at every
+    sample, calls :meth:`update` with the sensor sample and the reference at its time. Around
+    it the suite does what no law may change or bypass (docs/control-laws.md): the reference
+    guard, the sensor supervisor, arming (the law runs only while the channel is armed; it is
+    :meth:`reset` at every arm), the torque limit (a torque beyond the drive's limit is
+    clamped to it), and the fault guard (a law that raises, or returns a non-finite torque or
+    internals of the wrong length, puts the channel in FAULT: zero torque, reported with the
+    law's name and the sample). The drive's own rules (watchdog, command age, its limit) hold
+    after that, in the plant node or the real drive.
+
+    Class attributes
+    ----------------
+    params_section : str or None
+        The name of the law's section in a parameter file (``cascade:`` beside ``smc:``).
+    Params : type or None
+        A frozen dataclass whose fields are declared with :func:`tvc_core.params.parameter`
+        (unit, range, description): the file's section is validated against it as every other
+        section is, with the same one-line refusals; the controller node declares each field
+        as a read-only ROS parameter ``<channel>.<section>.<field>``. Rules spanning several
+        fields go in its ``__post_init__``, raising :class:`~tvc_core.params.ParameterError`.
+    """
+
+    params_section: ClassVar[str | None] = None
+    Params: ClassVar[type | None] = None
+
+    def __init__(self, context: LawContext, params: Any) -> None:
+        self.context = context
+        self.params = params
+        self.period_s = context.period_s
+
+    @classmethod
+    def parameters(cls, context: LawContext) -> Any:
+        """The law's parameters in ``context.config`` (its section, or the defaults)."""
+        if cls.Params is None:
+            return None
+        return context.config.laws.get(cls.params_section) or cls.Params()
+
+    @classmethod
+    def build(cls, context: LawContext, params: Any) -> 'ControlLaw':
+        """A law for one channel, in its initial state."""
+        return cls(context, params)
+
+    def update(self, y: SensorSample, ref: tuple[float, float, float]) -> ControlOutput:
+        """The torque for sample ``y`` and the reference at its time.
+
+        Parameters
+        ----------
+        y : SensorSample
+            The sample: ``stamp_s``, ``motor_angle_rad`` (encoder), ``nozzle_angle_rad``
+            (transducer); ``motor_rate_rad_s``/``nozzle_rate_rad_s`` are NaN unless the
+            sensors are ideal.
+        ref : tuple of float
+            The reference angle [rad], rate [rad/s] and acceleration [rad/s^2] at ``y``'s
+            time, as the guard passed them.
+
+        Returns
+        -------
+        ControlOutput
+            The motor torque [N m] to apply from the next sample on, and the internals in the
+            order of :data:`INTERNAL_NAMES` (NaN where the law has no such quantity): they go
+            to ``/tvc/controller/state`` and the bag.
+        """
+        raise NotImplementedError
+
+    def reset(self) -> None:
+        """Back to the initial state (at every arm)."""
+
+    def resync(self) -> None:
+        """The samples stopped and came back (a dropout): start the estimates again from the
+        next sample; what the law has learnt may be kept. By default, :meth:`reset`."""
+        self.reset()
+
+    @property
+    def adaptive_parameters(self) -> list[float]:
+        """Adaptive parameters to record at every sample (a fixed number; none by default)."""
+        return []
 
 
 # What each law's update() reads besides its state, for the compiled mirror of the laws
@@ -199,7 +318,7 @@ class MotorObserver:
                                  observer_delay=len(self.pending))
 
 
-class SlidingModeController:
+class SlidingModeController(ControlLaw):
     """Adaptive fuzzy sliding-mode controller, reduced (rigid-shaft) form.
 
     With the shaft treated as rigid on the controller's time scale (its mode is at 315 Hz, the
@@ -249,6 +368,17 @@ class SlidingModeController:
         self.Vm = actuator.motor_damping_nm_s_per_rad
         self.retune(gains)
         self.reset()
+
+    params_section = 'smc'
+    Params = SmcGains
+
+    @classmethod
+    def parameters(cls, context: LawContext) -> SmcGains:
+        return gains_of(context.name, context.config)
+
+    @classmethod
+    def build(cls, context: LawContext, params: SmcGains) -> 'SlidingModeController':
+        return cls(context.config.actuator, params, context.period_s, context.delay_samples)
 
     def retune(self, gains: SmcGains) -> None:
         """New gains, keeping the state (estimates, adaptive parameters); the fuzzy partition
@@ -368,7 +498,7 @@ class PaperGains:
                    lambda3=1.0e4, lambda4=0.0)
 
 
-class PaperLiteralController:
+class PaperLiteralController(ControlLaw):
     """Eqs. (19)-(27) exactly as printed, on the measured (or, with ideal sensors, true) states.
 
     Rates come from the sensors when they report them (ideal sensors), else from backward
@@ -403,6 +533,14 @@ class PaperLiteralController:
         self.fuzzy = FuzzyFriction(gains.fuzzy_sets, gains.fuzzy_angle_range_rad,
                                    gains.fuzzy_rate_range_rad_s, gains.friction_bound_nm)
         self.reset()
+
+    @classmethod
+    def parameters(cls, context: LawContext) -> 'PaperGains':
+        return context.literal_gains or PaperGains.continuous()
+
+    @classmethod
+    def build(cls, context: LawContext, params: 'PaperGains') -> 'PaperLiteralController':
+        return cls(context.config.actuator, params, context.period_s)
 
     def reset(self) -> None:
         self.fuzzy.reset()
@@ -455,7 +593,7 @@ class PaperLiteralController:
         return self.fuzzy.parameters
 
 
-class PidController:
+class PidController(ControlLaw):
     """PID on the nozzle angle, the paper's baseline, with the same observer and filter.
 
     u = Kp (b th_ref - th_n) + Ki int(e) + Kd e',  e = th_ref - th_n(est), with the setpoint
@@ -487,6 +625,20 @@ class PidController:
                                       delay_samples)
         self.alpha_defl = 1.0 - fpmath.exp(-2.0 * math.pi * deflection_filter_hz * period_s)
         self.reset()
+
+    params_section = 'pid'
+    Params = PidGains
+
+    @classmethod
+    def parameters(cls, context: LawContext) -> PidGains:
+        return context.config.pid
+
+    @classmethod
+    def build(cls, context: LawContext, params: PidGains) -> 'PidController':
+        smc = context.config.smc          # the same observer and filter as the SMC's
+        return cls(context.config.actuator, params, context.period_s,
+                   smc.observer_bandwidth_rad_s, smc.deflection_filter_hz,
+                   context.delay_samples)
 
     def retune(self, gains: PidGains) -> None:
         """New gains, keeping the integral and the estimates."""
@@ -555,15 +707,106 @@ def gains_of(kind: str, cfg: ChannelConfig) -> SmcGains | PidGains:
     return cfg.smc
 
 
+# The laws built in, by name (what a campaign's compiled kernel also knows); each is a
+# ControlLaw like a user's, built by make_controller the same way.
+BUILTIN_LAWS = {'smc': SlidingModeController, 'smc-sign': SlidingModeController,
+                'pid': PidController, 'smc-literal': PaperLiteralController}
+
+
+def available_laws() -> dict[str, str]:
+    """``{name: where}`` of every law a controller may be named by: the built-in kinds, then
+    the laws installed in the ``tvc.controllers`` entry-point group."""
+    out = {name: f'{cls.__module__}:{cls.__qualname__} (built in)'
+           for name, cls in BUILTIN_LAWS.items()}
+    for name, ep in plugins.installed().items():
+        out.setdefault(name, f'{ep.value} (entry point of {_distribution(ep)})')
+    return out
+
+
+def _distribution(ep) -> str:
+    dist = getattr(ep, 'dist', None)
+    return f'{dist.name} {dist.version}' if dist is not None else 'an unnamed distribution'
+
+
+def resolve(name: str) -> type:
+    """The law class ``name`` names (a built-in kind, an installed entry point or
+    ``module:Class``), checked to keep the interface; LawError (one line) if it does not."""
+    if not isinstance(name, str) or not name:
+        raise LawError(f'controller {name!r}: expected a name')
+    cls = BUILTIN_LAWS.get(name)
+    if cls is not None:
+        return cls
+    cls = plugins.load_class(name)
+    if cls is None:
+        raise LawError(f'controller {name!r}: not one of '
+                       + ', '.join(available_laws()) + "; or name one as 'module:Class'")
+    _check_interface(name, cls)
+    return cls
+
+
+def check_name(name: str) -> str:
+    """``name`` if it names a law (:func:`resolve`), else LawError."""
+    resolve(name)
+    return name
+
+
+def check_hil_name(name: str) -> str:
+    """``name`` if it may drive an actuator (every law but the diverging ``smc-literal``)."""
+    resolve(name)
+    if name not in HIL_CONTROLLER_KINDS and name in BUILTIN_LAWS:
+        raise LawError(f'controller {name!r}: runs offline only (it diverges); one of '
+                       + ', '.join(n for n in available_laws() if n != 'smc-literal')
+                       + ", or 'module:Class'")
+    return name
+
+
+def _check_interface(name: str, cls: type) -> None:
+    def refuse(why: str) -> None:
+        raise LawError(f'controller {name!r}: class {cls.__module__}.{cls.__qualname__} does '
+                       f'not keep the control-law interface: {why}')
+    if not issubclass(cls, ControlLaw):
+        refuse('not a subclass of tvc_core.controllers.ControlLaw')
+    if cls.update is ControlLaw.update:
+        refuse('it does not define update(y, ref)')
+    for method in ('update', 'reset', 'resync', 'build', 'parameters'):
+        if not callable(getattr(cls, method, None)):
+            refuse(f'{method} is not callable')
+    params = cls.Params
+    if params is None:
+        return
+    section = cls.params_section
+    taken = [f.name for f in dataclasses.fields(ChannelConfig)]
+    if not (isinstance(section, str) and section.isidentifier()) or section in taken:
+        refuse(f'params_section = {section!r}: expected a name other than '
+               + ', '.join(taken))
+    if not (isinstance(params, type) and dataclasses.is_dataclass(params)):
+        refuse('Params is not a dataclass')
+    for f in dataclasses.fields(params):
+        if 'unit' not in f.metadata or 'description' not in f.metadata:
+            refuse(f'Params.{f.name} is not declared with tvc_core.params.parameter()')
+    try:                            # its defaults must be inside its own ranges
+        from_mapping(params, dataclasses.asdict(params()), f'{section}.')
+    except ParameterError as exc:
+        refuse(f'its default {exc}')
+
+
+def law_params(name: str, cfg: ChannelConfig, period_s: float = 1e-3,
+               literal_gains: Any = None) -> Any:
+    """The parameters the law ``name`` runs with from ``cfg``."""
+    cls = resolve(name)
+    return cls.parameters(LawContext(name, cfg, period_s, 1, literal_gains))
+
+
 def make_controller(kind: str, cfg: ChannelConfig, period_s: float,
                     literal_gains: PaperGains | None = None, delay_samples: int = 1):
-    """Build a controller of ``kind`` (one of :data:`CONTROLLER_KINDS`) for one channel."""
-    if kind in ('smc', 'smc-sign'):
-        return SlidingModeController(cfg.actuator, gains_of(kind, cfg), period_s, delay_samples)
-    if kind == 'pid':
-        return PidController(cfg.actuator, cfg.pid, period_s, cfg.smc.observer_bandwidth_rad_s,
-                             cfg.smc.deflection_filter_hz, delay_samples)
-    if kind == 'smc-literal':
-        return PaperLiteralController(cfg.actuator, literal_gains or PaperGains.continuous(),
-                                      period_s)
-    raise ValueError(f'controller {kind!r}: not one of {", ".join(CONTROLLER_KINDS)}')
+    """Build the law ``kind`` names (:func:`resolve`) for one channel: every law, built-in
+    or a user's, through :meth:`ControlLaw.parameters` and :meth:`ControlLaw.build`."""
+    cls = resolve(kind)
+    context = LawContext(kind, cfg, period_s, delay_samples, literal_gains)
+    try:
+        return cls.build(context, cls.parameters(context))
+    except (ParameterError, LawError):
+        raise
+    except Exception as exc:  # noqa: BLE001 - a user's law that cannot be built: one line
+        raise LawError(f'controller {kind!r}: building it failed: {type(exc).__name__}: '
+                       f'{" ".join(str(exc).split())}') from None

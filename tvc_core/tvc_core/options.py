@@ -14,6 +14,7 @@ from typing import Callable
 from .errors import UserError
 
 __all__ = ['number', 'check_workload', 'NORMAL_SAMPLES', 'add_long_flag', 'add_run_options',
+           'law_name',
            'SEED_MAX']
 
 SEED_MAX = 2**31 - 1
@@ -60,12 +61,25 @@ def check_workload(samples: float, allowed: bool, what: str) -> None:
                         'mean it')
 
 
-def add_run_options(parser: argparse.ArgumentParser, controller_kinds: tuple,
+def law_name(check: Callable[[str], str]) -> Callable[[str], str]:
+    """An argparse ``type`` for a controller's name: ``check`` (a function of
+    :mod:`tvc_core.controllers` that returns the name or raises LawError) as one line."""
+    def parse(text: str) -> str:
+        try:
+            return check(text)
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+    parse.__name__ = 'controller'
+    return parse
+
+
+def add_run_options(parser: argparse.ArgumentParser, controller_name: Callable[[str], str],
                     controller_help: str) -> None:
-    """The options ``tvc sim`` and ``tvc hil`` share: what to run and how fast."""
+    """The options ``tvc sim`` and ``tvc hil`` share: what to run and how fast
+    (``controller_name``: the argparse ``type`` of ``--controller``, :func:`law_name`)."""
     from .scenarios import SCENARIOS
     parser.add_argument('--scenario', choices=SCENARIOS, default='robust')
-    parser.add_argument('--controller', choices=controller_kinds, default='smc',
+    parser.add_argument('--controller', type=controller_name, default='smc', metavar='LAW',
                         help=controller_help)
     parser.add_argument('--sensors', choices=('realistic', 'ideal'), default='realistic')
     parser.add_argument('--rate', type=number(float, 1.0, 100000.0, unit='Hz'),

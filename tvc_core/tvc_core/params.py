@@ -18,7 +18,10 @@ import re
 from dataclasses import dataclass, field
 from typing import Any, Mapping
 
+from . import plugins
+
 __all__ = [
+    'LawSections',
     'ActuatorParams', 'ChannelConfig', 'DisturbanceParams', 'DriveParams', 'InputParams',
     'ParameterError', 'PidGains', 'parameter', 'range_text', 'check_value',
     'ReferenceParams', 'SensorParams', 'SmcGains', 'SupervisorParams', 'apply_overrides_file',
@@ -327,6 +330,25 @@ class DriveParams:
 
 
 @dataclass(frozen=True)
+class LawSections:
+    """The parameter sections of plug-in control laws (``tvc_core.controllers.ControlLaw``),
+    by section name: a parameter file gives them beside ``smc`` and ``pid`` (``cascade:``, say),
+    and each is its law's own ``Params`` dataclass, validated as every other section."""
+
+    values: tuple = ()           # ((section, Params instance), ...), sorted by section
+
+    def get(self, section: str, default: Any = None) -> Any:
+        for name, value in self.values:
+            if name == section:
+                return value
+        return default
+
+    def with_section(self, section: str, value: Any) -> 'LawSections':
+        kept = [(n, v) for n, v in self.values if n != section]
+        return LawSections(tuple(sorted(kept + [(section, value)], key=lambda nv: nv[0])))
+
+
+@dataclass(frozen=True)
 class ChannelConfig:
     """Everything one channel needs: plant, sensors, controllers and reference."""
 
@@ -338,6 +360,8 @@ class ChannelConfig:
     reference: ReferenceParams = field(default_factory=ReferenceParams)
     supervisor: SupervisorParams = field(default_factory=SupervisorParams)
     effects: EffectsParams = field(default_factory=EffectsParams)
+    # the sections of plug-in laws, given in a file under their own names (not as ``laws:``)
+    laws: LawSections = field(default_factory=LawSections, metadata={'law_sections': True})
 
 
 # --- validation -------------------------------------------------------------------------------
@@ -402,15 +426,26 @@ def from_mapping(cls: type, mapping: Mapping[str, Any] | None, prefix: str = '',
     if not isinstance(mapping, Mapping):
         raise ParameterError(f'{prefix.rstrip(".") or "<top>"}: expected a mapping, '
                              f'got {mapping!r}')
-    fields = {f.name: f for f in dataclasses.fields(cls)}
+    fields = {f.name: f for f in dataclasses.fields(cls) if not f.metadata.get('law_sections')}
     unknown = sorted((k for k in mapping if k not in fields), key=repr)
+    law_sections: dict[str, type] = {}
+    if unknown and cls is ChannelConfig:
+        law_sections = plugins.sections()
+        unknown = [k for k in unknown if k not in law_sections]
     if unknown:
         name = unknown[0] if isinstance(unknown[0], str) and unknown[0].isprintable() \
             else repr(unknown[0])
         raise ParameterError(f'{prefix}{name}: unknown parameter; known: '
-                             + ', '.join(sorted(fields)))
+                             + ', '.join(sorted([*fields, *law_sections])))
     changes = {}
+    laws = base.laws if cls is ChannelConfig else None
     for name, value in mapping.items():
+        if name not in fields:          # the section of a plug-in law
+            params = law_sections[name]
+            laws = laws.with_section(name, from_mapping(
+                params, value, f'{prefix}{name}.', laws.get(name) or params()))
+            changes['laws'] = laws
+            continue
         f = fields[name]
         key = prefix + name
         sub = getattr(base, name)
@@ -445,7 +480,13 @@ def _check_consistency(obj: Any, prefix: str) -> None:
 
 
 def to_mapping(obj: Any) -> dict[str, Any]:
-    """The nested mapping of a parameter dataclass (inverse of :func:`from_mapping`)."""
+    """The nested mapping of a parameter dataclass (inverse of :func:`from_mapping`); a
+    ChannelConfig's plug-in law sections appear under their own names, as a file gives them."""
+    if isinstance(obj, ChannelConfig):
+        out = dataclasses.asdict(dataclasses.replace(obj, laws=LawSections()))
+        del out['laws']
+        out.update((name, dataclasses.asdict(value)) for name, value in obj.laws.values)
+        return out
     return dataclasses.asdict(obj)
 
 
@@ -542,6 +583,8 @@ def describe(cls: type, prefix: str = '') -> list[tuple[str, dataclasses.Field]]
     """Flatten a parameter dataclass into (dotted name, field) pairs, for ROS descriptors."""
     out = []
     for f in dataclasses.fields(cls):
+        if f.metadata.get('law_sections'):      # a law's own section: describe(its Params)
+            continue
         default = f.default_factory() if f.default is dataclasses.MISSING else f.default
         if dataclasses.is_dataclass(default):
             out.extend(describe(type(default), prefix + f.name + '.'))

@@ -80,6 +80,8 @@ def run_name(scenario: str, clock: str, controller: str, namespace: str = '',
     ``<scenario>-<clock>-<controller>-<YYYYmmdd-HHMMSS>`` in local time (``when_s``: seconds
     since the epoch; default now), then the namespace's tokens (``/lab/left``: ``-lab-left``)."""
     stamp = time.strftime('%Y%m%d-%H%M%S', time.localtime(when_s))
+    # a law named module:Class: its class name (a path keeps no ':')
+    controller = controller.rpartition(':')[2].rpartition('.')[2] or controller
     return f'{scenario}-{clock}-{controller}-{stamp}' + namespace.replace('/', '-')
 
 

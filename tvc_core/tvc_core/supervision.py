@@ -23,7 +23,7 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-from .controllers import ControlOutput, gains_of, INTERNAL_NAMES, make_controller, PaperGains
+from .controllers import ControlOutput, INTERNAL_NAMES, LawContext, make_controller, PaperGains
 from .model import ActuatorConstants
 from .params import ChannelConfig
 from .reference import GuardResult, ReferenceSample, ReferenceTracker
@@ -131,7 +131,10 @@ class SupervisedController:
         self.kind = kind
         self.cfg = cfg
         self.period_s = period_s
+        self.literal_gains = literal_gains
+        self.delay_samples = delay_samples
         self.law = make_controller(kind, cfg, period_s, literal_gains, delay_samples)
+        self.torque_limit_nm = cfg.actuator.torque_limit_nm
         self.tracker = ReferenceTracker(
             cfg.actuator.nozzle_limit_rad - cfg.reference.limit_margin_rad, cfg.supervisor)
         self.supervisor = SensorSupervisor(cfg, period_s)
@@ -160,7 +163,9 @@ class SupervisedController:
         self.cfg = cfg
         retune = getattr(self.law, 'retune', None)
         if retune is not None:
-            retune(gains_of(self.kind, cfg))
+            retune(type(self.law).parameters(LawContext(self.kind, cfg, self.period_s,
+                                                        self.delay_samples,
+                                                        self.literal_gains)))
         self.tracker.reconfigure(cfg.supervisor)
         self.supervisor.limits = cfg.supervisor
 
@@ -230,10 +235,25 @@ class SupervisedController:
         self.last_reference = ref = self.tracker.at(y.stamp_s)
         if self.state != ARMED:
             return ControlOutput(0.0, _NAN_INTERNALS)
-        out = self.law.update(y, ref)
-        if not math.isfinite(out.torque_nm):   # defence in depth: the law itself failed
-            self.fault('controller computed a non-finite torque', y.stamp_s)
-            return ControlOutput(0.0, out.internals)
+        # the fault guard: whatever the law does, a bad answer is zero torque and a FAULT that
+        # names the law and the sample (the drive's rules still hold after this)
+        try:
+            out = self.law.update(y, ref)
+            u = out.torque_nm
+            bad = '' if len(out.internals) == len(INTERNAL_NAMES) else \
+                f'returned {len(out.internals)} internals, not {len(INTERNAL_NAMES)}'
+        except Exception as exc:  # noqa: BLE001 - any error of the law is the channel's fault
+            bad = f'raised {type(exc).__name__}: {" ".join(str(exc).split())}'
+            u, out = 0.0, ControlOutput(0.0, _NAN_INTERNALS)
+        if bad or not math.isfinite(u):
+            self.fault(f'controller {self.kind!r} {bad or f"computed a non-finite torque ({u!r})"}'
+                       f' at the sample stamped {y.stamp_s:.6f} s (motor '
+                       f'{y.motor_angle_rad!r} rad, nozzle {y.nozzle_angle_rad!r} rad)',
+                       y.stamp_s)
+            return ControlOutput(0.0, out.internals if not bad else _NAN_INTERNALS)
+        lim = self.torque_limit_nm        # never past the drive's limit, whatever the law says
+        if u > lim or u < -lim:
+            out = ControlOutput(lim if u > lim else -lim, out.internals)
         return out
 
     @property
