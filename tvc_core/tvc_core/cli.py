@@ -87,6 +87,8 @@ def _run_sim(args) -> int:
         header['plant_differs'] = differences(channels, plants)
     if result.diverged:
         header['diverged'] = result.diverged
+    if result.meta['faults']:
+        header['controller_faults'] = result.meta['faults']
     obj = report_object(header, result.channels, args.scenario)
     obj['warnings'] = result.meta['warnings'] + [str(w.message) for w in caught]
     if args.out:

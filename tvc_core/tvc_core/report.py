@@ -66,6 +66,9 @@ def print_report(obj: dict, stream=sys.stdout) -> None:
             print(f'spec {n:6s} {rule:34s} {"pass" if ok else "FAIL"}', file=stream)
     for line in _timing_lines(obj.get('timing') or {}):
         print(line, file=stream)
+    for n, why in (obj.get('controller_faults') or {}).items():
+        print(f'fault {n}: {why}; the channel was held at zero torque from then on',
+              file=stream)
     for w in obj.get('warnings', []):
         print(f'warning: {w}', file=stream)
 

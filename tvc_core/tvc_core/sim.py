@@ -319,9 +319,10 @@ def simulate(configs: dict[str, ChannelConfig], *, controller: str = 'smc',
         results = _run_groups(groups, n, T, ap_every, record_adaptive)
         engines = {name: 'scalar' for name in names}
     loop_wall = _time.perf_counter() - loop0
-    histories = {}
+    histories, faults = {}, {}
     for part in results:
         histories.update(part['channels'])
+        faults.update(part.get('faults', {}))
     # as one loop over all channels would: stop after the first sample any channel diverged
     stops = [(part['stopped_at'], part['diverged']) for part in results
              if part['stopped_at'] is not None]
@@ -370,7 +371,10 @@ def simulate(configs: dict[str, ChannelConfig], *, controller: str = 'smc',
                      meta={'warnings': messages, 'autopilot_rate_hz': autopilot_rate_hz,
                            'substeps': substeps, 'delay_samples': delay_samples,
                            'processes': max(1, len(groups)), 'loop_wall_time_s': loop_wall,
-                           'engine': engines})
+                           'engine': engines,
+                           # the first fault of each channel that had one (the supervisor's
+                           # reason: a law's error names the law and the sample)
+                           'faults': {name: faults[name] for name in names if name in faults}})
 
 
 def can_fork() -> bool:
@@ -480,4 +484,6 @@ def _run_channels(group: list, n: int, T: float, ap_every: int,
     finally:
         if gc_was_enabled:
             gc.enable()
-    return {'channels': channels, 'stopped_at': stopped_at, 'diverged': diverged}
+    faults = {name: ctrl.last_fault for name, _, ctrl, _ in group if ctrl.faults}
+    return {'channels': channels, 'stopped_at': stopped_at, 'diverged': diverged,
+            'faults': faults}
