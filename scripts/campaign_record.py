@@ -80,6 +80,8 @@ def main() -> int:
     ap.add_argument('spec', help='the campaign spec (campaigns/*.yaml)')
     ap.add_argument('--params', metavar='FILE', help='passed on to tvc campaign --params')
     ap.add_argument('--runs', type=int, help='passed on to tvc campaign --runs')
+    ap.add_argument('--controllers', metavar='LAWS',
+                    help='passed on to tvc campaign --controllers')
     ap.add_argument('--figures-prefix', metavar='P',
                     help='copy figures/NAME.png to docs/figures/PNAME.png')
     args = ap.parse_args()
@@ -87,12 +89,15 @@ def main() -> int:
     name = 'campaign-' + Path(args.spec).stem
     if args.params:
         name += '-' + Path(args.params).stem
+    if args.controllers:
+        name += '-' + args.controllers.replace(',', '-').replace(':', '.')
     tvc = Path(sys.executable).with_name('tvc')
     with tempfile.TemporaryDirectory(prefix='tvc-campaign-record-') as tmp:
         out = os.path.join(tmp, 'campaign')
         command = [str(tvc), 'campaign', args.spec, '--out', out, '--json']
         command += ['--params', args.params] if args.params else []
         command += ['--runs', str(args.runs)] if args.runs else []
+        command += ['--controllers', args.controllers] if args.controllers else []
         cpu0 = resource.getrusage(resource.RUSAGE_CHILDREN)
         t0 = time.perf_counter()
         proc = subprocess.run(command, capture_output=True, text=True)

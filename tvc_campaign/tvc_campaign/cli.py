@@ -36,6 +36,10 @@ def verb_campaign(subparsers) -> None:
     p.add_argument('--params', metavar='FILE', help="YAML overrides, as tvc sim's --params "
                    "(a controller's tuning, say), on top of the spec's own params: one "
                    'campaign directory per tuning')
+    p.add_argument('--controllers', metavar='LAW[,LAW...]',
+                   help="the laws to compare instead of the spec's controllers (names as tvc "
+                   "controllers lists them, or module:Class), on the same draws; a law the "
+                   'compiled kernel does not know runs on the scalar engine')
     p.add_argument('--engine', choices=('compiled', 'scalar'), default='compiled',
                    help='the compiled loop (default) or the scalar one tvc sim runs: the '
                    'same results, slower')
@@ -48,7 +52,9 @@ def _run_campaign(args) -> int:
     from .campaign import run_campaign
     from .spec import load_spec
     from .summary import print_summary
-    spec = load_spec(args.spec, args.params)
+    controllers = None if args.controllers is None else \
+        [c.strip() for c in args.controllers.split(',') if c.strip()]
+    spec = load_spec(args.spec, args.params, controllers=controllers)
     spec = dataclasses.replace(spec, runs=args.runs or spec.runs,
                                seed=spec.seed if args.seed is None else args.seed)
     if args.scheduler and args.jobs is not None:

@@ -90,11 +90,15 @@ class CampaignSpec:
         return json.loads(json.dumps(d))
 
 
-def load_spec(path: str, params_path: str | None = None) -> CampaignSpec:
+def load_spec(path: str, params_path: str | None = None, *,
+              controllers: list | None = None) -> CampaignSpec:
     """Read and validate a spec file, with the overrides of the ``--params`` file
     ``params_path`` (if given) on top of its ``params``: a key in both takes the file's value,
-    as if it had been written into the spec. ParameterError names the file and the key."""
+    as if it had been written into the spec; ``controllers``, if given, instead of the spec's
+    (as if written there). ParameterError names the file and the key."""
     data = read_yaml(path)
+    if controllers is not None and isinstance(data, dict):
+        data = {**data, 'controllers': controllers}
 
     def parsed(data: Any) -> CampaignSpec:
         try:
