@@ -11,7 +11,8 @@ TARGETS = ['tvc_core', 'tvc_ros', 'tvc_plant_node', 'tvc_controller_node', 'tvc_
            'tvc_bringup', 'tvc_canopen_driver', 'tvc_campaign', 'scripts/bench.py',
            'scripts/results_table.py', 'scripts/mutation.py', 'scripts/mutation_survivors.py',
            'scripts/named_mutants.py', 'scripts/measurements.py', 'scripts/campaign_record.py',
-           'scripts/attack_bench.py', 'scripts/effects_sweep.py', 'tests']
+           'scripts/attack_bench.py', 'scripts/effects_sweep.py', 'scripts/tune_cascade.py',
+           'tests']
 
 
 def test_flake8_is_clean():

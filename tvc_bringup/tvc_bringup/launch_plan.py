@@ -24,7 +24,7 @@ from typing import Callable, Mapping
 
 import yaml
 
-from tvc_core.controllers import check_hil_name
+from tvc_core.controllers import available_laws, check_hil_name, LawError
 from tvc_core.errors import UserError
 from tvc_core.interface import rig_topic_regex
 from tvc_core.params import apply_overrides, CHANNEL_NAMES
@@ -162,7 +162,12 @@ def plan_rig(values: Mapping[str, str], config_dir: Callable[[str], str], *,
             raise UserError(f'{a.name}:={args[a.name]!r}: expected one of '
                             + ', '.join(a.choices))
     clock, controller = args['clock_mode'], args['controller']
-    check_hil_name(controller)            # LawError: one line, a UserError
+    try:
+        check_hil_name(controller)
+    except LawError as exc:
+        names = ', '.join(n for n in available_laws() if n != 'smc-literal')
+        raise UserError(f"controller:={controller!r}: expected one of {names} or "
+                        f"'module:Class' ({exc})") from None
     lockstep = clock == 'lockstep'
     try:
         duration_s = float(args['duration_s'])

@@ -50,8 +50,8 @@ from tvc_core.sim import (ChannelStepConstants, HISTORY_COLUMNS, period_ns, SimR
                           SimulatedChannel)
 from tvc_core.supervision import DISARMED, SensorSupervisor, SupervisorConstants
 
-__all__ = ['KERNEL_LAWS', 'KERNEL_FIELDS', 'run_channels_compiled', 'simulate_compiled', 'unsupported',
-           'warm_up']
+__all__ = ['KERNEL_LAWS', 'KERNEL_FIELDS', 'run_channels_compiled', 'simulate_compiled',
+           'unsupported', 'warm_up']
 
 # The laws the kernel mirrors (by name); a channel of any other law runs the scalar loop.
 KERNEL_LAWS = ('smc', 'smc-sign', 'pid')

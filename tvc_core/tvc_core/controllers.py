@@ -35,8 +35,9 @@ from .params import ActuatorParams, ChannelConfig, from_mapping, ParameterError,
 from .plugins import LawError
 from .sensors import SensorSample
 
-__all__ = ['ControlLaw', 'LawContext', 'LawError', 'resolve', 'available_laws', 'law_params',
-           'check_hil_name', 'check_name', 'ControlOutput', 'MotorObserver', 'SlidingModeController', 'PaperGains',
+__all__ = ['ControlLaw', 'LawContext', 'LawError', 'resolve', 'available_laws', 'check_hil_name',
+           'check_name', 'BUILTIN_LAWS', 'ControlOutput', 'MotorObserver',
+           'SlidingModeController', 'PaperGains',
            'PaperLiteralController', 'PidController', 'INTERNAL_NAMES', 'CONTROLLER_KINDS',
            'HIL_CONTROLLER_KINDS', 'make_controller', 'gains_of', 'ObserverConstants',
            'SmcConstants', 'PidConstants']
@@ -788,13 +789,6 @@ def _check_interface(name: str, cls: type) -> None:
         from_mapping(params, dataclasses.asdict(params()), f'{section}.')
     except ParameterError as exc:
         refuse(f'its default {exc}')
-
-
-def law_params(name: str, cfg: ChannelConfig, period_s: float = 1e-3,
-               literal_gains: Any = None) -> Any:
-    """The parameters the law ``name`` runs with from ``cfg``."""
-    cls = resolve(name)
-    return cls.parameters(LawContext(name, cfg, period_s, 1, literal_gains))
 
 
 def make_controller(kind: str, cfg: ChannelConfig, period_s: float,
