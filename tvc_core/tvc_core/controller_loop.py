@@ -57,7 +57,7 @@ class ControllerLoop:
     Parameters
     ----------
     kind : str
-        One of :data:`tvc_core.controllers.HIL_CONTROLLER_KINDS`.
+        A law that may drive an actuator (:func:`tvc_core.controllers.check_hil_name`).
     configs : sequence of ChannelConfig
         One per channel, in the order of ``channels``.
     channels : sequence of str

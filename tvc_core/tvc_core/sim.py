@@ -246,7 +246,8 @@ def simulate(configs: dict[str, ChannelConfig], *, controller: str = 'smc',
         for all (what the nodes run). :func:`tvc_campaign.kernel.simulate_compiled` passes the
         compiled loop here; ``meta['engine']`` says which loop ran each channel.
     controller : str
-        One of :data:`tvc_core.controllers.CONTROLLER_KINDS`.
+        A law's name (:func:`tvc_core.controllers.resolve`): a built-in kind, an entry
+        point or ``module:Class``.
     rate_hz : float
         Sample rate of the plant and the controller [Hz].
     duration_s : float

@@ -110,7 +110,8 @@ class SupervisedController:
     Parameters
     ----------
     kind : str
-        One of :data:`tvc_core.controllers.CONTROLLER_KINDS`.
+        A law's name (:func:`tvc_core.controllers.resolve`): a built-in kind, an entry
+        point or ``module:Class``.
     cfg : ChannelConfig
         Nominal model, gains, supervisor and reference margin of the channel.
     period_s : float
