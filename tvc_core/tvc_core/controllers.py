@@ -785,6 +785,10 @@ def _check_interface(name: str, cls: type) -> None:
     for f in dataclasses.fields(params):
         if 'unit' not in f.metadata or 'description' not in f.metadata:
             refuse(f'Params.{f.name} is not declared with tvc_core.params.parameter()')
+        type_name = f.type if isinstance(f.type, str) else getattr(f.type, '__name__', '')
+        if type_name not in ('float', 'int', 'str', 'bool'):
+            refuse(f'Params.{f.name} is of type {type_name or f.type!r}, not float, int, str '
+                   'or bool')
     try:                            # its defaults must be inside its own ranges
         from_mapping(params, dataclasses.asdict(params()), f'{section}.')
     except ParameterError as exc:

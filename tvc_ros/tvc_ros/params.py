@@ -44,17 +44,19 @@ def descriptor(name: str, f: dataclasses.Field, read_only: bool) -> ParameterDes
     """The ParameterDescriptor of dataclass field ``f`` (description with units and range)."""
     meta = f.metadata
     unit = meta.get('unit') or ''
+    # the annotation as written ('float' under postponed evaluation) or the type itself
+    type_name = f.type if isinstance(f.type, str) else f.type.__name__
     d = ParameterDescriptor(
-        name=name, type=_TYPES[f.type],
+        name=name, type=_TYPES[type_name],
         description=f"{meta['description']}" + (f' [{unit}]' if unit and unit != '1' else ''),
         additional_constraints='allowed ' + range_text(meta),
         read_only=read_only or bool(meta.get('read_only')))
     low, high = meta.get('low'), meta.get('high')
     if meta.get('choices') is None and low is not None and high is not None:
-        if f.type == 'float':
+        if type_name == 'float':
             d.floating_point_range = [FloatingPointRange(from_value=float(low),
                                                          to_value=float(high), step=0.0)]
-        elif f.type == 'int':
+        elif type_name == 'int':
             d.integer_range = [IntegerRange(from_value=int(low), to_value=int(high), step=1)]
     return d
 
