@@ -63,6 +63,11 @@ def report_run(record: RunRecord, options: HilOptions) -> int:
                     + ' s: every process stood still then, whatever its priority')
     obj['warnings'] = obj.get('warnings', []) + notes + intrusion_warnings(
         record.drive_stats, record.stats['tvc_controller'])
+    # a law that failed in the loop: its name and the first bad sample, per channel
+    faults = read_json(record.stats['tvc_controller']).get('law_fault') or {}
+    faults = {ch: why for ch, why in faults.items() if why} if isinstance(faults, dict) else {}
+    if faults:
+        obj['controller_faults'] = faults
     obj['run_dir'] = run_dir
     if error:
         obj['error'] = error

@@ -350,6 +350,7 @@ class ControllerLoop:
                 'states': {ch: cc.state for ch, cc in zip(self.names, self.channels)},
                 'faults': {ch: cc.faults for ch, cc in zip(self.names, self.channels)},
                 'last_fault': {ch: cc.last_fault for ch, cc in zip(self.names, self.channels)},
+                'law_fault': {ch: cc.law_fault for ch, cc in zip(self.names, self.channels)},
                 'refused': {k: r.refused for k, r in records.items()},
                 'refused_by_reason': {k: dict(r.by_reason) for k, r in records.items()},
                 'senders': senders}

@@ -149,6 +149,7 @@ class SupervisedController:
         self.faults = 0
         self.fault_time_s: float | None = None
         self.last_fault = ''
+        self.law_fault = ''               # the first failure of the law itself (the guard's)
         self.last_reference = (0.0, 0.0, 0.0)     # the reference of the last step
 
     @property
@@ -247,10 +248,11 @@ class SupervisedController:
             bad = f'raised {type(exc).__name__}: {" ".join(str(exc).split())}'
             u, out = 0.0, ControlOutput(0.0, _NAN_INTERNALS)
         if bad or not math.isfinite(u):
-            self.fault(f'controller {self.kind!r} {bad or f"computed a non-finite torque ({u!r})"}'
-                       f' at the sample stamped {y.stamp_s:.6f} s (motor '
-                       f'{y.motor_angle_rad!r} rad, nozzle {y.nozzle_angle_rad!r} rad)',
-                       y.stamp_s)
+            why = (f'controller {self.kind!r} {bad or f"computed a non-finite torque ({u!r})"}'
+                   f' at the sample stamped {y.stamp_s:.6f} s (motor {y.motor_angle_rad!r} '
+                   f'rad, nozzle {y.nozzle_angle_rad!r} rad)')
+            self.law_fault = self.law_fault or why
+            self.fault(why, y.stamp_s)
             return ControlOutput(0.0, out.internals if not bad else _NAN_INTERNALS)
         lim = self.torque_limit_nm        # never past the drive's limit, whatever the law says
         if u > lim or u < -lim:
