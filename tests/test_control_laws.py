@@ -299,8 +299,10 @@ def test_cascade_is_installed_and_meets_the_step_spec_with_its_tuning():
 
 def test_lockstep_hil_runs_the_law_to_the_trajectory_of_tvc_sim(law_site, tmp_path):
     """The controller node builds the law from its name (the node parameter), with its section
-    from --params as read-only node parameters: the same trajectory as tvc sim."""
-    path = params_file(tmp_path, 'common:\n  pdtest: {kp_nm_per_rad: 50.0}\n')
+    from --params as read-only node parameters: the same trajectory as tvc sim; the law fails
+    at 0.4 s (NaN torque): zero torque from then on, and the report names it."""
+    path = params_file(tmp_path, 'common:\n  pdtest: {kp_nm_per_rad: 50.0, fail_at_s: 0.4, '
+                       'failure: nan}\n')
     out = tmp_path / 'run'
     proc = tvc(law_site, 'hil', '--scenario', 'step', '--clock', 'lockstep', '--duration', '0.5',
                '--controller', ENTRY, '--params', path, '--out', str(out), '--json')
@@ -311,8 +313,13 @@ def test_lockstep_hil_runs_the_law_to_the_trajectory_of_tvc_sim(law_site, tmp_pa
     run = read_run(str(out))
     sim = simulate(apply_overrides_file(path, scenario('step').channels), controller=ENTRY,
                    duration_s=0.5, seed=0)
+    report = json.loads(proc.stdout.strip().splitlines()[-1])
     for ch in ('pitch', 'yaw'):
         a, b = run.channels[ch], sim.channels[ch]
         assert len(a.t) == len(b.t) == 501
+        k = int(np.searchsorted(b.t, 0.4))
         assert np.max(np.abs(a.state[:, 2] - b.state[:, 2])) < 1e-9
-        assert np.max(np.abs(a.command_nm - b.command_nm)) < 1e-9
+        assert np.max(np.abs(a.command_nm[:k] - b.command_nm[:k])) < 1e-9
+        assert np.all(b.command_nm[k:] == 0.0) and np.all(np.nan_to_num(a.command_nm[k:]) == 0.0)
+        assert report['controller_faults'][ch].startswith(
+            "controller 'pdtest' computed a non-finite torque (nan) at the sample stamped ")
