@@ -323,3 +323,42 @@ def test_lockstep_hil_runs_the_law_to_the_trajectory_of_tvc_sim(law_site, tmp_pa
         assert np.all(b.command_nm[k:] == 0.0) and np.all(np.nan_to_num(a.command_nm[k:]) == 0.0)
         assert report['controller_faults'][ch].startswith(
             "controller 'pdtest' computed a non-finite torque (nan) at the sample stamped ")
+
+
+def _cascade(**gains):
+    if 'cascade' not in available_laws():
+        pytest.skip('tvc_core installed before its tvc.controllers entry point: re-run '
+                    'scripts/setup')
+    cfg = apply_overrides({'common': {'cascade': gains}}, scenario('step').channels)['pitch']
+    return make_controller('cascade', cfg, 1e-3)
+
+
+def test_cascade_back_calculation_keeps_its_integral_from_winding_up():
+    """A motor held still by a stuck load, 1 deg short of the reference: the torque saturates;
+    back-calculation holds the integral where its growth balances the saturated part of the
+    command, a clamp alone lets it run to its limit."""
+    from tvc_core.sensors import SensorSample
+    nan = float('nan')
+    ends = {}
+    for rate in (200.0, 0.0):
+        law = _cascade(antiwindup_rad_s=rate, integral_limit_nm=10.0)
+        for k in range(3000):
+            out = law.update(SensorSample(k * 1e-3, 0.0, 0.0, nan, nan), (0.01745, 0.0, 0.0))
+        assert out.torque_nm == 1.5 and out.internals[-1] > 1.5
+        ends[rate] = law.integral
+    assert ends[0.0] == 10.0 and abs(ends[200.0]) < 5.0
+
+
+def test_cascade_feeds_friction_forward_with_the_sign_of_the_commanded_rate():
+    from tvc_core.controllers import INTERNAL_NAMES
+    from tvc_core.sensors import SensorSample
+    nan = float('nan')
+    at = INTERNAL_NAMES.index('friction_estimate_nm')
+    for sign in (1.0, -1.0):
+        law = _cascade(coulomb_feedforward_nm=0.05, breakaway_boost_nm=0.03)
+        out = law.update(SensorSample(0.0, 0.0, 0.0, nan, nan), (0.0, sign * 0.5, 0.0))
+        # the motor is still: Coulomb plus the whole breakaway boost, with the rate's sign
+        assert out.internals[at] == pytest.approx(sign * 0.08, rel=1e-3)
+    law = _cascade()
+    out = law.update(SensorSample(0.0, 0.0, 0.0, nan, nan), (0.0, 0.5, 0.0))
+    assert out.internals[at] == 0.0
