@@ -42,7 +42,7 @@ LAW = textwrap.dedent('''
                                            1e3)
         fail_at_s: float = parameter(-1.0, 's', 'fail from this time on (< 0: never)', -1.0,
                                      100.0)
-        failure: str = parameter('raise', '', 'how it fails', choices=('raise', 'nan'))
+        failure: str = parameter('raise', '', 'how it fails', choices=('raise', 'non-finite'))
 
 
     class PdLaw(ControlLaw):
@@ -248,7 +248,7 @@ def test_a_campaign_and_hil_refuse_a_bad_name_before_running(law_site, tmp_path)
 
 @pytest.mark.parametrize('failure, what', [
     ('raise', "raised RuntimeError: the law broke"),
-    ('nan', 'computed a non-finite torque (nan)')])
+    ('non-finite', 'computed a non-finite torque (nan)')])
 def test_a_law_that_fails_mid_run_faults_its_channel_at_zero_torque(law_site, tmp_path,
                                                                     failure, what):
     channels = channels_with({'common': {'pdtest': {'fail_at_s': 0.1, 'failure': failure}}})
@@ -302,7 +302,7 @@ def test_lockstep_hil_runs_the_law_to_the_trajectory_of_tvc_sim(law_site, tmp_pa
     from --params as read-only node parameters: the same trajectory as tvc sim; the law fails
     at 0.4 s (NaN torque): zero torque from then on, and the report names it."""
     path = params_file(tmp_path, 'common:\n  pdtest: {kp_nm_per_rad: 50.0, fail_at_s: 0.4, '
-                       'failure: nan}\n')
+                       'failure: non-finite}\n')
     out = tmp_path / 'run'
     proc = tvc(law_site, 'hil', '--scenario', 'step', '--clock', 'lockstep', '--duration', '0.5',
                '--controller', ENTRY, '--params', path, '--out', str(out), '--json')
