@@ -57,7 +57,7 @@ class ControllerLoop:
     Parameters
     ----------
     kind : str
-        One of :data:`tvc_core.controllers.HIL_CONTROLLER_KINDS`.
+        A law that may drive an actuator (:func:`tvc_core.controllers.check_hil_name`).
     configs : sequence of ChannelConfig
         One per channel, in the order of ``channels``.
     channels : sequence of str
@@ -350,6 +350,7 @@ class ControllerLoop:
                 'states': {ch: cc.state for ch, cc in zip(self.names, self.channels)},
                 'faults': {ch: cc.faults for ch, cc in zip(self.names, self.channels)},
                 'last_fault': {ch: cc.last_fault for ch, cc in zip(self.names, self.channels)},
+                'law_fault': {ch: cc.law_fault for ch, cc in zip(self.names, self.channels)},
                 'refused': {k: r.refused for k, r in records.items()},
                 'refused_by_reason': {k: dict(r.by_reason) for k, r in records.items()},
                 'senders': senders}
