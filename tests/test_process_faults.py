@@ -235,10 +235,9 @@ def test_a_frozen_controller_and_a_frozen_plant_apply_no_stale_or_future_command
 
 
 # Long enough for the plant to step past the 1000-deep history lockstep had (STALL_STEPS at
-# the pace the run is measured to step), and never longer than STALL_MAX_S: over Fast DDS's
-# shared memory, which the loopback profile no longer uses, a recorder stopped 2 s once never
-# heard the controller's writer again (CHANGELOG.md, 2026-12-15); a 2 s stop over UDP is
-# tests/test_accounting.py's.
+# the pace the run is measured to step), and never longer than STALL_MAX_S, short of what Fast
+# DDS's shared memory survives: with the recorder stopped 2 s, the controller's writer once never
+# delivered to it again (CHANGELOG.md, 2026-12-15), whatever the history.
 STALL_STEPS = 1250
 LOCKSTEP_HISTORY_BEFORE = 1000
 STALL_MIN_S, STALL_MAX_S = 0.8, 0.95
