@@ -430,3 +430,52 @@ def test_after_any_burst_of_bad_input_the_loop_recovers_within_a_bounded_time(bu
     assert all(cc.state == 'armed' for cc in loop.channels), [cc.reason for cc in loop.channels]
     last = [o.stamp_ns for _, o in bench.commands[-10:]]
     assert last == [T0 + k * PERIOD_NS for k in range(bench.k - 10, bench.k)]
+
+
+# ---- resuming after a dropout ------------------------------------------------------------------
+
+def moving_sample(i):
+    """Sample ``i`` (1 kHz) of a nozzle moving slowly, transducer and encoder agreeing."""
+    from tvc_core.sensors import SensorSample
+    nozzle = 1e-3 * math.sin(i * 1e-2)
+    return SensorSample(i * 1e-3, nozzle / RATIO, nozzle, 0.0, 0.0)
+
+
+def armed_channel():
+    from tvc_core.params import ChannelConfig
+    from tvc_core.reference import ReferenceSample
+    from tvc_core.supervision import ARMED, SupervisedController
+    cc = SupervisedController('smc', ChannelConfig(), 1e-3, auto_arm=True, rearm_samples=100)
+    cc.set_reference(ReferenceSample(0.0, 0.0, 0.0, 0.0))
+    for i in range(50):
+        cc.step(moving_sample(i))
+    assert cc.state == ARMED
+    return cc
+
+
+@pytest.mark.parametrize('lost, resumes_after', [(36, 36), (2, 5), (400, 100)])
+def test_a_dropout_resumes_after_as_many_consistent_samples_as_it_lost(lost, resumes_after):
+    """A 36 ms stall costs about 36 ms of zero torque, not the 100 samples a fault needs; a
+    short one at least MIN_RESUME_SAMPLES, a long one at most rearm_samples."""
+    from tvc_core.supervision import ARMED, FAULT, MIN_RESUME_SAMPLES
+    assert MIN_RESUME_SAMPLES == 5
+    cc = armed_channel()
+    cc.dropout('sensor samples stale', 0.05 + lost * 1e-3)
+    assert cc.state == FAULT
+    first = 50 + lost                  # the stream comes back: samples 50 .. first-1 were lost
+    states = []
+    for i in range(first, first + 150):
+        cc.step(moving_sample(i))
+        states.append(cc.state)
+    assert states.index(ARMED) + 1 == resumes_after, states.index(ARMED)
+
+
+def test_bad_data_still_needs_the_full_rearm_and_an_arm():
+    from tvc_core.supervision import DISARMED, FAULT
+    cc = armed_channel()
+    cc.fault('encoder jump', 0.05)
+    states = []
+    for i in range(50, 170):
+        cc.step(moving_sample(i))
+        states.append(cc.state)
+    assert states[98] == FAULT and states[99] == DISARMED and states[-1] == DISARMED

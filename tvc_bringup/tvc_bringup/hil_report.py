@@ -17,7 +17,7 @@ from tvc_core.timing import StealRecord
 from .hil_options import HilOptions
 
 __all__ = ['RunRecord', 'report_run', 'intrusion_warnings', 'window_timing', 'timing_summary',
-           'read_json']
+           'read_json', 'long_period_warnings', 'LONG_PERIOD_US']
 
 
 @dataclass
@@ -47,6 +47,7 @@ def report_run(record: RunRecord, options: HilOptions) -> int:
     obj['timing'] = timing_summary(record.stats, options.rate_hz)
     notes = list(record.notes)
     if not options.lockstep:
+        notes.extend(long_period_warnings(obj['timing']))
         epoch_ns, duration = record.epoch_ns, options.duration_s
         obj['timing']['scenario'] = window_timing(
             run_dir, epoch_ns, duration, options.rate_hz, options.namespace,
@@ -106,6 +107,27 @@ def read_json(path: str) -> dict:
         return data if isinstance(data, dict) else {}
     except (OSError, ValueError):
         return {}
+
+
+# a realtime period this long is no scheduling delay of the loop's own: the process (or the
+# host) stood still
+LONG_PERIOD_US = 100_000.0
+
+
+def long_period_warnings(timing: dict) -> list[str]:
+    """One line per realtime loop (plant, controller) whose longest period was
+    :data:`LONG_PERIOD_US` or more: every sample of that time was late or lost."""
+    out = []
+    for key, what in (('plant', 'the plant (the drive)'), ('controller', 'the controller')):
+        loop = timing.get(key) or {}
+        longest, work = loop.get('period_max_us'), loop.get('work_max_us')
+        if longest is not None and longest >= LONG_PERIOD_US:
+            why = (f'its own work took {work / 1000:.0f} ms' if work is not None and
+                   work >= LONG_PERIOD_US / 2 else 'its process or the host was held, not '
+                   'its work')
+            out.append(f'{what} stood still for {longest / 1000:.0f} ms once (its longest '
+                       f'period): {why}')
+    return out
 
 
 def intrusion_warnings(drive_stats: str, controller_stats: str) -> list[str]:

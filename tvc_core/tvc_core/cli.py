@@ -404,6 +404,7 @@ def _run_bag_info(args) -> int:
                                    'chunk reads)' if obj['truncated'] else 'no'))
     print(f'{"metadata.yaml:":19s}' + ('present' if obj['metadata_yaml'] else 'missing'))
     print(f'{"Problems:":19s}' + ('\n' + ' ' * 19).join(obj['problems'] or ['none']))
+    print(f'{"Warnings:":19s}' + ('\n' + ' ' * 19).join(obj['warnings'] or ['none']))
     if obj['repair']:
         print(f'{"Repair:":19s}{obj["repair"]}')
     return 0

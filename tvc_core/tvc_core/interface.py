@@ -30,7 +30,7 @@ __all__ = ['QosSpec', 'TopicSpec', 'TOPICS', 'SENSOR_DATA', 'RELIABLE', 'LATCHED
            'qos_dict', 'NAMESPACE', 'DiagnosticRecord', 'DIAGNOSTIC_LEVELS', 'rig_namespace',
            'rig_topic_regex', 'MOTOR_STATES_TOPIC', 'NOZZLE_STATES_TOPIC', 'TORQUE_COMMAND_TOPIC',
            'REFERENCE_TOPIC', 'CONTROLLER_STATE_TOPIC', 'SIM_STATES_TOPIC', 'SIM_LOADS_TOPIC',
-           'DIAGNOSTICS_TOPIC', 'CLOCK_TOPIC', 'relative']
+           'DIAGNOSTICS_TOPIC', 'CLOCK_TOPIC', 'relative', 'DRIVE_WRITERS', 'loop_topic_of']
 
 NAMESPACE = '/tvc'
 # The topics, by their names in the contract and in the bags (a rig in a namespace prefixes
@@ -112,6 +112,9 @@ class TopicSpec:
     units: str
     description: str
     sim_only: bool = False
+    # the nodes (names in the rig's namespace) whose session tokens are the rig's own on the
+    # topic; empty: the topic carries no identity
+    writers: tuple[str, ...] = ()
 
 
 # The controller state carries, per channel, the internals, the reference it followed at that
@@ -134,37 +137,42 @@ SIM_LOAD_QUANTITIES = ('applied_torque_nm', 'transmitted_torque_nm', 'friction_n
                        'disturbance_nm', 'at_stop')
 SIM_LOAD_NAMES = [f'{ch}/{q}' for ch in CHANNEL_NAMES for q in SIM_LOAD_QUANTITIES]
 
+# what answers as the drive: the simulated plant or the CANopen driver
+DRIVE_WRITERS = ('tvc_plant', 'tvc_canopen_driver')
+
 TOPICS = (
     TopicSpec(MOTOR_STATES_TOPIC, 'sensor_msgs/msg/JointState', 'plant or drive',
               SENSOR_DATA, 'sensor rate (1 kHz)',
               'position rad (encoder count x 2 pi / counts per turn), velocity rad/s, effort '
               'N m', 'motor encoder angle per channel; joints {ch}_motor_joint; velocity where '
               'the drive measures it (ideal sensors, a drive\'s velocity actual), else empty; '
-              'effort = torque actual (produced over the interval before the sample)'),
+              'effort = torque actual (produced over the interval before the sample)',
+              writers=DRIVE_WRITERS),
     TopicSpec(NOZZLE_STATES_TOPIC, 'sensor_msgs/msg/JointState', 'plant or drive',
               SENSOR_DATA, 'sensor rate (1 kHz)', 'position rad',
-              'nozzle angle transducer per channel; joints {ch}_nozzle_joint'),
+              'nozzle angle transducer per channel; joints {ch}_nozzle_joint',
+              writers=DRIVE_WRITERS),
     TopicSpec(TORQUE_COMMAND_TOPIC, 'sensor_msgs/msg/JointState', 'controller',
               RELIABLE, 'controller rate (1 kHz)', 'effort N m (motor torque)',
               'torque set-point per motor joint; header.stamp = stamp of the sensor sample it '
-              'was computed from'),
+              'was computed from', writers=('tvc_controller',)),
     TopicSpec(REFERENCE_TOPIC, 'trajectory_msgs/msg/JointTrajectory', 'autopilot', RELIABLE,
               'autopilot rate (100 Hz)', 'positions rad, velocities rad/s, accelerations rad/s^2',
               'nozzle angle reference, one point per message, joints {ch}_nozzle_joint; '
-              'header.stamp = time the point is valid at'),
+              'header.stamp = time the point is valid at', writers=('tvc_autopilot',)),
     TopicSpec(CONTROLLER_STATE_TOPIC, 'sensor_msgs/msg/JointState', 'controller', RELIABLE,
               'controller rate (1 kHz)', 'SI, unit in each name',
               'named values: {ch}/error_rad, sliding_variable_m_s, friction_estimate_nm, '
               'gamma1_nm, estimates, reference_rad (the reference followed), rho_i_j (fuzzy '
-              'consequents)'),
+              'consequents)', writers=('tvc_controller',)),
     TopicSpec(SIM_STATES_TOPIC, 'sensor_msgs/msg/JointState', 'plant (sim only)',
               RELIABLE, 'plant rate (1 kHz)', 'rad, rad/s, N m',
               'true motor and nozzle angles and rates; effort = applied motor torque / '
-              'transmitted shaft torque D(Tl)', sim_only=True),
+              'transmitted shaft torque D(Tl)', sim_only=True, writers=('tvc_plant',)),
     TopicSpec(SIM_LOADS_TOPIC, 'sensor_msgs/msg/JointState', 'plant (sim only)', RELIABLE,
               'plant rate (1 kHz)', 'N m',
               'named values: {ch}/applied_torque_nm, transmitted_torque_nm, friction_nm, '
-              'disturbance_nm, at_stop', sim_only=True),
+              'disturbance_nm, at_stop', sim_only=True, writers=('tvc_plant',)),
     TopicSpec(DIAGNOSTICS_TOPIC, 'diagnostic_msgs/msg/DiagnosticArray', 'every node', RELIABLE,
               '2 Hz', 'REP-107 levels',
               'health of each node and channel'),
@@ -182,6 +190,18 @@ _BY_NAME = {t.name: t for t in TOPICS}
 def topic(name: str) -> TopicSpec:
     """The contract entry of topic ``name``."""
     return _BY_NAME[name]
+
+
+def loop_topic_of(name: str) -> tuple[str, TopicSpec] | None:
+    """(the rig's namespace, the contract entry) of a bag's topic ``name`` that carries its
+    senders' identities ('/left/tvc/motor/torque_command': '/left' and the torque command's);
+    None for any other topic."""
+    for spec in TOPICS:
+        if spec.writers and name.endswith(spec.name):
+            ns = name[:-len(spec.name)]
+            if not ns or ns.startswith('/'):
+                return ns, spec
+    return None
 
 
 def rig_namespace(topic_names) -> str:

@@ -159,7 +159,26 @@ def bag_info(path: str) -> dict:
             'offered_qos_profiles': {t.name: t.offered_qos_profiles for t in reader.topics},
             'truncated': reader.truncated, 'metadata_yaml': reader.metadata is not None,
             'problems': problems,
+            'warnings': bag_warnings(reader),
             'repair': f'tvc bag reindex {bag_dir}' if repair else None}
+
+
+def bag_warnings(reader) -> list[str]:
+    """What a bag that opens holds that no analysis may take for the rig's own run: messages of
+    other senders on the loop's topics (:mod:`tvc_core.senders`)."""
+    import json
+    from .bag import BagError
+    from .recorded_run import CUSTOM_KEY
+    from .senders import bag_sender_warnings
+    try:
+        custom = json.loads(reader.custom_data.get(CUSTOM_KEY) or '{}')
+    except ValueError:
+        custom = {}
+    source = str(custom.get('source', '')) if isinstance(custom, dict) else ''
+    try:
+        return bag_sender_warnings(reader, source)
+    except BagError as exc:
+        return [f'the senders of the loop topics could not be read: {exc}']
 
 
 def stamp_text(ns: int | None) -> str:

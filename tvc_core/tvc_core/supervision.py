@@ -15,7 +15,10 @@ so the offline run and the ROS run take the same decisions:
   and only an explicit :meth:`arm` drives again. ``auto_arm`` arms once, on the first
   consistent sample with a valid reference (what the bring-up asks for). A dropout (the samples
   stop coming, :meth:`SupervisedController.dropout`) is treated as a communication fault: zero
-  torque at once, and a channel that was driving resumes by itself on a consistent stream.
+  torque at once, and a channel that was driving resumes by itself on a consistent stream, after
+  as many consistent samples as the dropout lost (at least :data:`MIN_RESUME_SAMPLES`, at most
+  ``rearm_samples``): a short host stall costs about its own length of zero torque, not
+  ``rearm_samples`` periods, while a long outage is confirmed as long as a fault is.
 """
 
 from __future__ import annotations
@@ -30,10 +33,13 @@ from .reference import GuardResult, ReferenceSample, ReferenceTracker
 from .sensors import SensorSample
 
 __all__ = ['SupervisedController', 'SensorSupervisor', 'SupervisorConstants', 'DISARMED', 'ARMED',
-           'FAULT']
+           'FAULT', 'MIN_RESUME_SAMPLES']
 
 DISARMED, ARMED, FAULT = 'disarmed', 'armed', 'fault'
 _NAN_INTERNALS = (math.nan,) * len(INTERNAL_NAMES)
+# the fewest consistent samples a dropout resumes on: enough for the supervisor's checks of
+# each sample against the one before to have run on the stream that came back
+MIN_RESUME_SAMPLES = 5
 
 
 class SupervisorConstants(NamedTuple):
@@ -123,7 +129,8 @@ class SupervisedController:
     auto_arm : bool
         Arm on the first consistent sample that has a valid reference.
     rearm_samples : int
-        Consistent samples after which a FAULT clears to DISARMED.
+        Consistent samples after which a FAULT clears to DISARMED; the most a dropout resumes
+        on.
     """
 
     def __init__(self, kind: str, cfg: ChannelConfig, period_s: float,
@@ -146,6 +153,9 @@ class SupervisedController:
         self.reason = 'not armed yet'
         self.consistent_samples = 0       # in FAULT: consistent samples since the last bad one
         self.resume_when_consistent = False   # re-arm by itself when the fault clears (dropout)
+        self.resume_after = rearm_samples     # consistent samples that clear this fault
+        self.last_stamp_s: float | None = None    # of the last sample stepped
+        self.dropout_from_s: float | None = None  # the last sample's stamp before a dropout
         self.faults = 0
         self.fault_time_s: float | None = None
         self.last_fault = ''
@@ -204,6 +214,8 @@ class SupervisedController:
         self.reason = reason
         self.consistent_samples = 0
         self.resume_when_consistent = False
+        self.resume_after = self.rearm_samples
+        self.dropout_from_s = None
         self.auto_arm = False
 
     def dropout(self, reason: str, t: float) -> None:
@@ -212,8 +224,10 @@ class SupervisedController:
         ``rearm_samples`` samples -- as a drive resets a communication fault. Silence is no
         evidence against the sensors; bad data (:meth:`fault`) is."""
         was_armed = self.state == ARMED or (self.state == FAULT and self.resume_when_consistent)
+        lost_from_s = self.dropout_from_s if self.resume_when_consistent else self.last_stamp_s
         self.fault(reason, t)
         self.resume_when_consistent = was_armed
+        self.dropout_from_s = lost_from_s
 
     # ---- one sample ----------------------------------------------------------------------------
     def step(self, y: SensorSample) -> ControlOutput:
@@ -222,8 +236,13 @@ class SupervisedController:
         if problem:
             self.fault(problem, y.stamp_s)
         elif self.state == FAULT:
+            if self.consistent_samples == 0 and self.resume_when_consistent and \
+                    self.dropout_from_s is not None:
+                # the stream is back: confirm it over as many samples as it lost
+                lost = round((y.stamp_s - self.dropout_from_s) / self.period_s) - 1
+                self.resume_after = min(self.rearm_samples, max(MIN_RESUME_SAMPLES, lost))
             self.consistent_samples += 1
-            if self.consistent_samples >= self.rearm_samples:
+            if self.consistent_samples >= self.resume_after:
                 if self.resume_when_consistent and not self.arm_blocked:
                     self.law.resync()
                     self.state = ARMED
@@ -234,6 +253,7 @@ class SupervisedController:
         if self.state == DISARMED and self.auto_arm and self.has_reference and \
                 not self.arm_blocked:
             self.arm()
+        self.last_stamp_s = y.stamp_s
         self.last_reference = ref = self.tracker.at(y.stamp_s)
         if self.state != ARMED:
             return ControlOutput(0.0, _NAN_INTERNALS)

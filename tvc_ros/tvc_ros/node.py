@@ -1,5 +1,10 @@
 """What every tvc-hil node has: a session token, a way to finish, a cycle timer, its log of
-core events, diagnostics and a statistics file.
+core events, diagnostics, the count of what it published and a statistics file.
+
+Every publisher on a loop topic counts the messages it publishes; the node says the counts on
+``/diagnostics`` every :data:`~tvc_core.accounting.ACCOUNT_PERIOD_S` and once more as it stops,
+after its reliable readers have acknowledged what it sent (tvc_core.senders: a bag's
+shortfall per topic and writer).
 
 Subclasses clean up in ``destroy_node()``, as rclpy nodes do; :func:`tvc_ros.runner.run` spins
 a node until ``finished`` is done (a lockstep plant that ran its duration), SIGINT or SIGTERM.
@@ -21,7 +26,9 @@ from rclpy.task import Future
 from rclpy.timer import Timer
 
 from tvc_core.authority import session_token
-from tvc_core.interface import DiagnosticRecord, DRIVE_COMMANDER_TOPIC
+from tvc_core.interface import (DiagnosticRecord, DIAGNOSTICS_TOPIC, DRIVE_COMMANDER_TOPIC,
+                                loop_topic_of)
+from tvc_core.accounting import account_record, ACCOUNT_PERIOD_S
 from tvc_core.timing import next_cycle_ns, sleep_until_ns
 
 from .messages import diagnostic_array
@@ -46,12 +53,43 @@ class TvcNode(Node):
     """
 
     def __init__(self, name: str, **node_kwargs) -> None:
+        self.published_by_topic: dict[str, int] = {}      # loop topic -> messages published
+        self._pub_accounts = None
         super().__init__(name, **node_kwargs)
         self.finished = Future()
         self.token = session_token(self.get_fully_qualified_name())
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.gc_pauses = _GcPauses()
         gc.callbacks.append(self.gc_pauses)
+        self.create_timer(ACCOUNT_PERIOD_S, self.publish_accounts, clock=self.steady)
+
+    def create_publisher(self, *args, **kwargs) -> Publisher:
+        """rclpy's, and on a loop topic one whose ``publish`` counts what it publishes."""
+        publisher = super().create_publisher(*args, **kwargs)
+        topic = publisher.topic_name
+        if loop_topic_of(topic) is not None:
+            counts = self.published_by_topic
+            counts.setdefault(topic, 0)
+            publish = publisher.publish
+
+            def counted(msg) -> None:
+                publish(msg)
+                counts[topic] += 1
+            publisher.publish = counted
+        return publisher
+
+    def publish_accounts(self) -> None:
+        """Say on /diagnostics how many messages the node has published per loop topic."""
+        if not self.published_by_topic:
+            return
+        if self._pub_accounts is None:
+            from diagnostic_msgs.msg import DiagnosticArray
+            from .qos import topic_qos
+            self._pub_accounts = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC,
+                                                       topic_qos(DIAGNOSTICS_TOPIC))
+        now_ns = time.time_ns()
+        self._pub_accounts.publish(diagnostic_array(now_ns, [account_record(
+            self.diagnostic_name, self.token, dict(self.published_by_topic), now_ns)]))
 
     def qualified_node_name(self, name: str) -> str:
         """``name`` as a fully qualified node name, resolved in this node's namespace
@@ -129,6 +167,9 @@ class TvcNode(Node):
         (a recorder busy at the end of a run) is still in its writer's history, to be repaired
         from there; destroying the writer loses it, and its reader sees no gap to count."""
         unacknowledged = self.wait_for_acknowledgements(SHUTDOWN_ACK_TIMEOUT_S)
+        self.publish_accounts()             # the last count, once the samples are delivered
+        if self._pub_accounts is not None:
+            self._pub_accounts.wait_for_all_acked(Duration(seconds=0.5))
         if unacknowledged:
             self.get_logger().warning(
                 f'stopping with samples not acknowledged after {SHUTDOWN_ACK_TIMEOUT_S:g} s on '

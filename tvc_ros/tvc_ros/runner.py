@@ -3,8 +3,8 @@
 As ``demos/demo_nodes_py`` does: ``rclpy.init()``, spin, catch ``KeyboardInterrupt`` and
 ``ExternalShutdownException``, then ``destroy_node()`` and ``try_shutdown()``. Three additions:
 
-* DDS discovery stays on this machine (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``) unless the
-  user set the variable (``SUBNET`` to span machines).
+* DDS stays on the loopback interface unless the user opens it (:func:`ros_environment`:
+  ``ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET`` to span machines).
 * Invalid parameters at start-up, or hardware that is not there or not as parameterised
   (a :class:`~tvc_core.errors.UserError`), end the process with one FATAL line naming the
   parameter (or the device) and exit status 2 -- no traceback.
@@ -34,20 +34,54 @@ from tvc_core.timing import realtime_priority
 
 from .node import TvcNode
 
-__all__ = ['run', 'ros_environment', 'FASTDDS_PROFILE']
+__all__ = ['run', 'ros_environment', 'dds_scope', 'FASTDDS_PROFILE', 'FASTDDS_SUBNET_PROFILE',
+           'LOOPBACK', 'OPEN']
+
+_HERE = os.path.dirname(os.path.abspath(__file__))
+# the suite's Fast DDS profiles: loopback only (the default), and open to other hosts
+FASTDDS_PROFILE = os.path.join(_HERE, 'fastdds.xml')
+FASTDDS_SUBNET_PROFILE = os.path.join(_HERE, 'fastdds_subnet.xml')
+LOOPBACK, OPEN = 'loopback', 'open'
+# the discovery ranges that open the rig to other hosts on purpose
+_OPEN_RANGES = ('SUBNET', 'SYSTEM_DEFAULT')
+_PROFILE_OF = {LOOPBACK: FASTDDS_PROFILE, OPEN: FASTDDS_SUBNET_PROFILE}
 
 
-FASTDDS_PROFILE = os.path.join(os.path.dirname(os.path.abspath(__file__)), 'fastdds.xml')
+def dds_scope(env: MutableMapping[str, str] | None = None) -> str:
+    """:data:`LOOPBACK` unless ``env`` (this process's environment by default) opens DDS to
+    other hosts (``ROS_AUTOMATIC_DISCOVERY_RANGE`` ``SUBNET`` or ``SYSTEM_DEFAULT``, or the
+    subnet profile): then :data:`OPEN`. A profile of the user's own is theirs to judge and
+    counts as open."""
+    env = os.environ if env is None else env
+    profile = env.get('FASTRTPS_DEFAULT_PROFILES_FILE')
+    if profile is not None:
+        return LOOPBACK if os.path.abspath(profile) == FASTDDS_PROFILE else OPEN
+    return OPEN if env.get('ROS_AUTOMATIC_DISCOVERY_RANGE') in _OPEN_RANGES else LOOPBACK
 
 
 def ros_environment(env: MutableMapping[str, str] | None = None) -> MutableMapping[str, str]:
-    """Defaults every tvc process runs with, unless the user set them, in ``env`` (this
-    process's environment by default): DDS discovery on this machine only (``SUBNET`` to span
-    machines), and the suite's Fast DDS profile (fastdds.xml: 50 ms heartbeats, so a sample a
-    busy receiver missed is repaired rather than lost)."""
+    """The DDS settings every tvc process runs with, set in ``env`` (this process's environment
+    by default) unless the user set them; idempotent, so a child started with the result keeps
+    it.
+
+    By default (``ROS_AUTOMATIC_DISCOVERY_RANGE`` unset or ``LOCALHOST``) DDS stays on the
+    loopback interface: Fast DDS gets the suite's loopback profile (fastdds.xml: every socket
+    on 127.0.0.1, no shared memory, discovery by unicast to 127.0.0.1) and the range
+    ``SYSTEM_DEFAULT``, which lets rmw_fastrtps apply the profile as it is -- its own
+    ``LOCALHOST`` mode adds a UDP transport on every interface. ``SUBNET`` (or
+    ``SYSTEM_DEFAULT``) opens the rig to other hosts on purpose, with fastdds_subnet.xml. Both
+    profiles send heartbeats every 50 ms, so a sample a busy receiver missed is repaired
+    rather than lost. A ``FASTRTPS_DEFAULT_PROFILES_FILE`` of the user's own is left alone, and
+    so is the range of an RMW other than Fast DDS."""
     env = os.environ if env is None else env
+    if env.get('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp') not in ('', 'rmw_fastrtps_cpp'):
+        env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+        return env
+    env.setdefault('FASTRTPS_DEFAULT_PROFILES_FILE', _PROFILE_OF[dds_scope(env)])
+    if os.path.abspath(env['FASTRTPS_DEFAULT_PROFILES_FILE']) == FASTDDS_PROFILE and \
+            env.get('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST') == 'LOCALHOST':
+        env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'SYSTEM_DEFAULT'
     env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    env.setdefault('FASTRTPS_DEFAULT_PROFILES_FILE', FASTDDS_PROFILE)
     return env
 
 
