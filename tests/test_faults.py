@@ -664,3 +664,37 @@ def test_commands_from_another_sender_are_refused_and_named(ctx):
         assert refused()[intruder] > 100 and refused()[''] > 100
     finally:
         rig.close()
+
+
+@pytest.mark.parametrize('which', ['plant', 'autopilot'])
+def test_scenario_time_0_is_only_postponed_by_whole_periods_before_it(ctx, which):
+    """What tvc hil does when the controller arms late, and nothing else: epoch_ns moves later
+    by whole periods of the node's loop while its scenario has not begun; earlier, by a part
+    of a period, or once it has begun, it is refused with the reason and nothing changes."""
+    if which == 'plant':
+        from tvc_plant_node.plant_node import PlantNode as Node
+        epoch_of = (lambda n: n.loop.epoch_ns)
+    else:
+        from tvc_autopilot_node.autopilot_node import AutopilotNode as Node
+        epoch_of = (lambda n: n.epoch_ns)
+    epoch = time.time_ns() + 3_000_000_000
+    epoch -= epoch % 10_000_000
+    node = Node(context=ctx, parameter_overrides=[Parameter('epoch_ns', value=epoch)])
+    try:
+        period = node.period_ns
+        for bad, why in ((epoch + period + 1, 'whole number of periods'),
+                         (epoch - period, 'postponed, not brought forward')):
+            result = node.set_parameters([Parameter('epoch_ns', value=bad)])[0]
+            assert not result.successful and why in result.reason, result.reason
+            assert epoch_of(node) == epoch
+        later = epoch + 100 * period
+        assert node.set_parameters([Parameter('epoch_ns', value=later)])[0].successful
+        assert epoch_of(node) == later
+    finally:
+        node.destroy_node()
+    began = Node(context=ctx, parameter_overrides=[Parameter('epoch_ns', value=epoch - 10**10)])
+    try:
+        result = began.set_parameters([Parameter('epoch_ns', value=epoch + 10**10)])[0]
+        assert not result.successful and 'moves only before it' in result.reason
+    finally:
+        began.destroy_node()

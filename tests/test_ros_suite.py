@@ -347,3 +347,37 @@ def test_realtime_loops_keep_their_cycle_and_no_sample_leaves_early(realtime):
         assert np.all(late[:, 1] >= late[:, 0]), (topic, int(np.min(late[:, 1] - late[:, 0])))
     delays = report['timing']['plant']['command_delay_samples']
     assert set(delays) <= {'1', '2', '3', '4+'} and sum(delays.values()) > 15000
+
+
+def test_a_controller_armed_late_postpones_the_scenario_instead_of_missing_it(tmp_path):
+    """``--startup 0.5``: no rig comes up and arms that fast, so scenario time 0 is postponed
+    on the plant, the autopilot and the recorder until the controller is armed. The scenario
+    then begins armed: the first command goes out before its time 0, the step of the
+    reference comes at its time 0, and the bag, the parameter files and the report all name
+    the one time 0 the nodes ran with."""
+    out = tmp_path / 'run'
+    proc = tvc('hil', '--scenario', 'step', '--duration', '1', '--startup', '0.5', '--out',
+               str(out), '--json')
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    report = json.loads(proc.stdout.strip().splitlines()[-1])
+    said = [w for w in report['warnings'] if w.startswith('scenario time 0 postponed by')]
+    assert said and not [w for w in report['warnings'] if 'armed only after' in w], \
+        report['warnings']
+    reader = BagReader(str(out))
+    epoch = json.loads(reader.recorded_metadata['custom_data']['tvc'])['epoch_ns']
+    import yaml
+    for node in ('tvc_plant', 'tvc_autopilot'):
+        params = yaml.safe_load((out / 'params' / f'{node}.yaml').read_text())
+        assert params['/**']['ros__parameters']['epoch_ns'] == epoch, node
+    # the recorder was up before the arming began: it took the new time 0 as a parameter
+    assert 'scenario time 0 postponed by' in (out / 'logs' / 'tvc_recorder.log').read_text()
+    first_command = min(m.publish_time_ns for m in reader.messages(TORQUE_COMMAND_TOPIC))
+    assert first_command < epoch
+    from tvc_core.cdr import decode_joint_trajectory
+    from tvc_core.interface import REFERENCE_TOPIC
+    references = [decode_joint_trajectory(m.data) for m in reader.messages(REFERENCE_TOPIC)]
+    before = [r for r in references if r.stamp_ns < epoch]
+    assert before and all(p.positions == (0.0, 0.0) for r in before for p in r.points)
+    step = min(r.stamp_ns for r in references if any(p.positions[0] for p in r.points))
+    assert epoch <= step < epoch + 20_000_000         # the autopilot's 10 ms grid
+    assert report['spec_met'] is True, report['spec']

@@ -5,7 +5,8 @@ import time
 from hypothesis import given, strategies as st
 import pytest
 
-from tvc_core.timing import LoopStats, next_cycle_ns, sleep_until_ns
+from tvc_core.timing import (EPOCH_MARGIN_NS, epoch_change_problem, LoopStats, next_cycle_ns,
+                             postponed_epoch_ns, sleep_until_ns)
 
 
 @given(now=st.integers(0, 2**63 - 1), period=st.integers(1, 10**10),
@@ -19,6 +20,32 @@ def test_next_cycle_is_the_first_instant_of_the_phase_at_or_after_now(now, perio
 def test_next_cycle_refuses_a_period_that_is_not_positive():
     with pytest.raises(ValueError, match='period'):
         next_cycle_ns(5, 0)
+
+
+@given(epoch=st.integers(0, 2**62), ahead=st.integers(-10**10, 10**10),
+       grid=st.integers(1, 10**9))
+def test_a_postponed_epoch_is_the_first_grid_point_at_or_after_the_earliest(epoch, ahead, grid):
+    earliest = epoch + ahead
+    new = postponed_epoch_ns(epoch, earliest, grid)
+    assert (new - epoch) % grid == 0 and new >= epoch
+    if ahead <= 0:
+        assert new == epoch
+    else:
+        assert earliest <= new < earliest + grid
+
+
+def test_an_epoch_is_only_postponed_by_whole_periods_before_the_scenario_begins():
+    now, period = 10**18, 1_000_000
+    ahead = now + 2 * EPOCH_MARGIN_NS
+    assert epoch_change_problem(ahead, ahead + 1000 * period, now, period) == ''
+    assert epoch_change_problem(ahead, ahead, now, period) == ''          # no change
+    assert 'whole number of periods' in epoch_change_problem(ahead, ahead + 1500, now, period)
+    assert 'postponed, not brought forward' in epoch_change_problem(ahead, ahead - period, now,
+                                                                    period)
+    for began in (now, now - 1, now + EPOCH_MARGIN_NS - 1):
+        assert 'moves only before it' in epoch_change_problem(began, began + period, now, period)
+    with pytest.raises(ValueError, match='grid'):
+        postponed_epoch_ns(0, 5, 0)
 
 
 def test_sleep_until_never_returns_early():

@@ -30,7 +30,8 @@ from tvc_core.params import CHANNEL_NAMES
 from tvc_core.reference import Profile, ReferenceClampWarning
 from tvc_core.scenarios import scenario
 from tvc_ros.node import TvcNode
-from tvc_ros.params import channel_parameter_sets, declare, install_parameter_hooks
+from tvc_ros.params import (channel_parameter_sets, declare, install_epoch_hook,
+                            install_parameter_hooks)
 from tvc_ros.qos import loop_topic_qos, topic_qos
 from tvc_ros.runner import main_for
 
@@ -48,7 +49,9 @@ class AutopilotNode(TvcNode):
         self.clock_mode = declare(self, 'clock_mode', 'realtime', "'realtime' or 'lockstep' "
                                   '(follow /clock)', choices=('realtime', 'lockstep'))
         self.epoch_ns = declare(self, 'epoch_ns', 0, 'realtime: wall time [ns] of scenario time '
-                                '0; 0 = start of the node', low=0, high=2**63 - 1)
+                                '0; 0 = start of the node; postponed by whole periods while the '
+                                'scenario has not begun', low=0, high=2**63 - 1,
+                                read_only=self.clock_mode == 'lockstep')
         self.params = channel_parameter_sets(self, 'tvc_autopilot', base)
         self.profiles = []
         self.clamp_warnings = []
@@ -76,6 +79,8 @@ class AutopilotNode(TvcNode):
             # controller learn of the start of a move up to a period late
             self.create_cycle_timer(1.0 / self.rate_hz, self.epoch_ns % self.period_ns,
                                     self._tick)
+            install_epoch_hook(self, lambda: self.epoch_ns,
+                               lambda ns: setattr(self, 'epoch_ns', ns), self.period_ns)
         self.create_timer(0.5, self._publish_diagnostics, clock=self.steady)
         profiles = ', '.join(f'{ch} {ps.value.reference.profile}'
                              for ch, ps in zip(CHANNEL_NAMES, self.params))

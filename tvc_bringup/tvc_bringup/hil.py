@@ -23,20 +23,23 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import signal
 import threading
 import time
 from dataclasses import dataclass
 
+import yaml
+
 from tvc_core.errors import UserError
 from tvc_core.params import apply_overrides_file, apply_plant_overrides_file
 from tvc_core.interface import rig_topic_regex
 from tvc_core.recorded_run import CUSTOM_KEY, hil_custom_data, plant_record
 from tvc_core.scenarios import scenario
-from tvc_core.timing import cpu_steal_ticks, next_cycle_ns, StealRecord
+from tvc_core.timing import cpu_steal_ticks, next_cycle_ns, postponed_epoch_ns, StealRecord
 
-from .arming import arm_controller
+from .arming import arm_controller, ScenarioStart
 from .hil_options import add_hil_arguments, FREEZE_S, HilOptions
 from .hil_report import read_json, report_run, RunRecord
 from .processes import Bringup, NODES, PROCESSES, wait_for_file
@@ -133,6 +136,23 @@ def _steal_ticks() -> int | None:
         return None
 
 
+# the nodes that keep scenario time 0 of a realtime run with the plant node, postponed together
+# when the controller arms late (the first two also read it from their parameter files)
+EPOCH_NODES = ('tvc_plant', 'tvc_autopilot', 'tvc_recorder')
+# what a node gets to come up before scenario time 0 when tvc hil starts it
+NODE_START_S = 1.5
+
+
+def _set_epoch_in_parameter_file(path: str, epoch_ns: int) -> None:
+    """The run directory's parameter file of a node says the scenario time 0 it ran with."""
+    with open(path, encoding='utf-8') as f:
+        params = yaml.safe_load(f)
+    params[PARAMETER_FILE_KEY]['ros__parameters']['epoch_ns'] = epoch_ns
+    with open(path + '.new', 'w', encoding='utf-8') as f:
+        yaml.safe_dump(params, f, sort_keys=False)
+    os.replace(path + '.new', path)
+
+
 class HilRun:
     """The processes of one ``tvc hil`` run between start and stop."""
 
@@ -141,6 +161,7 @@ class HilRun:
         self.stats = {n: bringup.path('stats', f'{n}.json') for n in [*NODES, *PROCESSES]}
         self.drive_node = DRIVE_NODES[self.o.drive]
         self.epoch_ns = config.epoch_ns
+        self.postponed_ns = 0             # how far scenario time 0 moved from the plan
         # lockstep: the recorder logs on the plant's /clock; the other nodes take the plant's
         # time from the messages themselves (no use_sim_time: no /clock callback per step)
         self.recorder_time = {'log_time': 'clock'} if self.o.lockstep else {}
@@ -194,6 +215,10 @@ class HilRun:
                 **only}}})
         if o.drive == 'canopen':
             self._start_drive()  # first: its driver configures the drives by SDO before it runs
+        if not o.lockstep and o.drive != 'canopen':
+            # the recorder may have been slow to start: the autopilot and the plant read a
+            # time 0 they can still come up before
+            self._postpone(time.time_ns() + int(NODE_START_S * 1e9))
         # lockstep: armed by its first consistent sample, i.e. at step 0 as in tvc sim;
         # realtime: armed by this bring-up once the sensors are live (arm_controller)
         self.controller_params = node_parameters('tvc_controller', self.config.channels, {
@@ -238,25 +263,8 @@ class HilRun:
         return 0
 
     def realtime(self) -> int:
-        o, b = self.o, self.b
-        # arm as soon as the sensors are live and a reference is in, and before scenario
-        # time 0 (the attempts start now: discovery alone takes a second or so)
-        armed = {}
-
-        def arm():
-            armed['why'] = arm_controller(max(10.0, o.startup_s + 5.0),
-                                          lambda: all(b.alive(n) for n in b.started()),
-                                          o.namespace)
-        arming = threading.Thread(target=arm, daemon=True)
-        arming.start()
-        arming.join(max(0.0, (self.epoch_ns - time.time_ns()) * 1e-9))
-        if arming.is_alive():
-            arming.join(10.0)
-            self.notes.append('the controller was armed only after scenario time 0; raise '
-                              '--startup')
-        why = armed.get('why', f'no answer from {o.namespace}/tvc_controller/arm')
-        if why:
-            raise UserError(f'the controller could not be armed: {why}')
+        o = self.o
+        self._arm()
         end_ns = self.epoch_ns + int((o.duration_s + 0.3) * 1e9)
         down = set()                      # nodes a --fault took down on purpose
         pending = list(o.faults)
@@ -270,6 +278,62 @@ class HilRun:
             self._check_alive(down)
             time.sleep(0.01)
         return 0
+
+    def _arm(self) -> None:
+        """Arm the controller as soon as the sensors are live and a reference is in (the
+        attempts start now: discovery alone takes a second or so). With the plant node, a
+        controller not armed just before scenario time 0 has the scenario postponed on the
+        plant, the autopilot and the recorder until it is, so the scenario never begins
+        unarmed; the simulated CiA 402 drives take their time 0 at start, and a late arming
+        there is a warning."""
+        o, b = self.o, self.b
+        start = None
+        if o.drive != 'canopen':
+            # a node not started yet reads its file (the recorder's record is in the bag)
+            start = ScenarioStart(self.epoch_ns, self._epoch_grid_ns(), EPOCH_NODES,
+                                  lambda epoch_ns: [_set_epoch_in_parameter_file(
+                                      b.path('params', f'{name}.yaml'), epoch_ns)
+                                      for name in EPOCH_NODES[:2]])
+        armed = {}
+
+        def alive():
+            return self.stopping['signal'] is None and all(b.alive(n) for n in b.started())
+
+        def arm():
+            armed['why'] = arm_controller(max(10.0, o.startup_s + 5.0), alive, o.namespace,
+                                          start)
+        arming = threading.Thread(target=arm, daemon=True)
+        arming.start()
+        if start is None:
+            arming.join(max(0.0, (self.epoch_ns - time.time_ns()) * 1e-9))
+            if arming.is_alive():
+                arming.join(10.0)
+                self.notes.append('the controller was armed only after scenario time 0; '
+                                  'raise --startup')
+        while arming.is_alive():
+            arming.join(0.1)
+        if start is not None:
+            self.postponed_ns += start.postponed_ns
+            self.epoch_ns = start.epoch_ns
+        if self.postponed_ns:
+            self.notes.append(f'scenario time 0 postponed by {self.postponed_ns * 1e-9:.3f} s: '
+                              f'the rig was not up and armed by the time planned (--startup '
+                              f'{o.startup_s:g} s)')
+        why = armed.get('why', f'no answer from {o.namespace}/tvc_controller/arm')
+        if self.stopping['signal'] is not None:
+            return
+        if why:
+            raise UserError(f'the controller could not be armed: {why}')
+
+    def _epoch_grid_ns(self) -> int:
+        """Scenario time 0 moves by whole periods of the plant and of the autopilot."""
+        return math.lcm(int(round(1e9 / self.o.rate_hz)),
+                        int(round(1e9 / self.o.autopilot_rate_hz)))
+
+    def _postpone(self, earliest_ns: int) -> None:
+        new = postponed_epoch_ns(self.epoch_ns, earliest_ns, self._epoch_grid_ns())
+        self.postponed_ns += new - self.epoch_ns
+        self.epoch_ns = new
 
     def _inject(self, kind: str, down: set) -> None:
         verb, _, node = kind.partition('-')

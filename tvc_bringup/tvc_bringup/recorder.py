@@ -34,8 +34,9 @@ import time
 from tvc_core.bag import BagError, BagWriter, LOG_TIME_OFFSET_KEY
 from tvc_core.cdr import CdrError, decode_clock
 from tvc_core.interface import CLOCK_TOPIC
+from tvc_core.recorded_run import CUSTOM_KEY
 from tvc_ros.node import TvcNode
-from tvc_ros.params import declare
+from tvc_ros.params import declare, install_epoch_hook
 from tvc_ros.discovery import new_topics
 from tvc_ros.polling import Poller
 from tvc_ros.qos import accepting_all
@@ -128,6 +129,7 @@ class RecorderNode(TvcNode):
                                     storage_preset_profile=preset)
         except BagError as exc:
             raise ValueError(f'output = {self.output!r}: {exc}') from None
+        self._follow_the_epoch(custom_data)
         self.poller = Poller(self)
         self.subs = {}
         self.counts = {}
@@ -284,6 +286,28 @@ class RecorderNode(TvcNode):
                                            'failure': self.failure,
                                            'cpu_at_first_message_s': self.first_cpu_s})
         super().destroy_node()
+
+    def _follow_the_epoch(self, custom_data: dict) -> None:
+        """A realtime run's record (custom_data ``tvc`` with an ``epoch_ns``) keeps scenario
+        time 0 as the plant and the autopilot have it: ``epoch_ns`` here is postponed with
+        theirs (by ``tvc hil`` when the controller arms late), under the same rule."""
+        try:
+            record = json.loads(custom_data.get(CUSTOM_KEY, ''))
+            epoch = int(record.get('epoch_ns') or 0)
+        except (ValueError, TypeError, AttributeError):
+            return
+        if not epoch:
+            return
+        declare(self, 'epoch_ns', epoch, "realtime: scenario time 0 of the run's record "
+                '(custom_data tvc epoch_ns), postponed with the plant\'s and the autopilot\'s',
+                low=0, high=2**63 - 1, read_only=False)
+
+        def put(ns: int) -> None:
+            record['epoch_ns'] = ns
+            self.writer.update_custom_data(CUSTOM_KEY, json.dumps(record))
+        # the record only notes the time 0 the loops keep: it follows them whenever they move
+        install_epoch_hook(self, lambda: int(record['epoch_ns']), put, 1, lambda old, new, *_: (
+            '' if new >= old else 'epoch_ns: scenario time 0 is only ever postponed'))
 
 
 def main(args=None) -> None:

@@ -11,7 +11,8 @@ import numpy as np
 
 __all__ = ['LoopStats', 'CycleSchedule', 'TickPlan', 'LockstepSchedule', 'Stall', 'late_sends',
            'send_gaps', 'next_cycle_ns', 'sleep_until_ns', 'summary', 'realtime_priority',
-           'PUBLISH', 'INTEGRATE', 'DONE', 'cpu_steal_ticks', 'StealRecord']
+           'PUBLISH', 'INTEGRATE', 'DONE', 'cpu_steal_ticks', 'StealRecord',
+           'EPOCH_MARGIN_NS', 'postponed_epoch_ns', 'epoch_change_problem']
 
 
 def summary(values_s, scale: float = 1e6) -> dict:
@@ -98,6 +99,39 @@ def next_cycle_ns(now_ns: int, period_ns: int, phase_ns: int = 0) -> int:
     if period_ns <= 0:
         raise ValueError(f'period {period_ns} ns: must be positive')
     return now_ns + (phase_ns - now_ns) % period_ns
+
+
+# the least time before scenario time 0 at which a loop still takes a new one: every node that
+# keeps scenario time (plant, autopilot) must have it before the old one passes
+EPOCH_MARGIN_NS = 50_000_000
+
+
+def postponed_epoch_ns(epoch_ns: int, earliest_ns: int, grid_ns: int) -> int:
+    """Scenario time 0 moved later by whole ``grid_ns`` (a common multiple of the periods of
+    the loops that keep a phase to it, so none of their timers moves): the first such instant
+    at or after ``earliest_ns``, and ``epoch_ns`` itself if that is not earlier."""
+    if grid_ns <= 0:
+        raise ValueError(f'grid {grid_ns} ns: must be positive')
+    if earliest_ns <= epoch_ns:
+        return epoch_ns
+    return epoch_ns + -(-(earliest_ns - epoch_ns) // grid_ns) * grid_ns
+
+
+def epoch_change_problem(old_ns: int, new_ns: int, now_ns: int, period_ns: int) -> str:
+    """Why a loop of ``period_ns`` whose scenario time 0 is ``old_ns`` cannot take ``new_ns``
+    at ``now_ns`` ('' if it can): only a scenario that has not begun is postponed, by whole
+    periods of the loop (its timer keeps its phase)."""
+    if new_ns == old_ns:
+        return ''
+    if old_ns - now_ns < EPOCH_MARGIN_NS:
+        return (f'epoch_ns: the scenario began at {old_ns} (or begins within '
+                f'{EPOCH_MARGIN_NS * 1e-9:g} s); scenario time 0 moves only before it')
+    if new_ns < old_ns:
+        return 'epoch_ns: scenario time 0 is only ever postponed, not brought forward'
+    if (new_ns - old_ns) % period_ns:
+        return (f'epoch_ns: {new_ns} is not a whole number of periods ({period_ns} ns) after '
+                f'{old_ns}')
+    return ''
 
 
 def sleep_until_ns(target_ns: int, spin_s: float = 0.0005) -> int:

@@ -41,7 +41,8 @@ from tvc_core.plant_loop import PlantLoop
 from tvc_core.scenarios import scenario
 from tvc_core.timing import LoopStats, next_cycle_ns
 from tvc_ros.node import TvcNode
-from tvc_ros.params import channel_parameter_sets, declare, install_parameter_hooks, ParameterSet
+from tvc_ros.params import (channel_parameter_sets, declare, install_epoch_hook,
+                            install_parameter_hooks, ParameterSet)
 from tvc_ros.polling import Poller
 from tvc_ros.qos import loop_topic_qos, topic_qos
 from tvc_ros.runner import main_for
@@ -68,8 +69,9 @@ class PlantNode(TvcNode):
         self.duration_s = declare(self, 'duration_s', 0.0, 'lockstep: simulated time to run, 0 '
                                   '= until stopped [s]', low=0.0, high=1e6)
         self.epoch_ns = declare(self, 'epoch_ns', 0, 'realtime: wall time [ns since 1970] of '
-                                'scenario time 0 (the disturbance schedule); 0 = the start',
-                                low=0, high=2**63 - 1)
+                                'scenario time 0 (the disturbance schedule); 0 = the start; '
+                                'postponed by whole periods while the scenario has not begun',
+                                low=0, high=2**63 - 1, read_only=self.clock_mode == 'lockstep')
         cycle_phase = declare(self, 'cycle_phase', 0.0, 'realtime: where in each period of the '
                               'wall clock the plant samples, as a fraction of the period',
                               low=0.0, high=0.999)
@@ -124,6 +126,8 @@ class PlantNode(TvcNode):
             phase_ns = int(cycle_phase * self.period_ns)
             first = next_cycle_ns(now, self.period_ns, phase_ns)
             self.loop.start_realtime(first + self.period_ns, self.epoch_ns or now)
+            install_epoch_hook(self, lambda: self.loop.epoch_ns,
+                               lambda ns: setattr(self.loop, 'epoch_ns', ns), self.period_ns)
             self.create_cycle_timer(self.period_s, phase_ns, self._realtime_tick)
         self.create_timer(0.5, self._publish_diagnostics, clock=self.steady)
         self._publish_commander()

@@ -11,6 +11,7 @@ with the same messages.
 from __future__ import annotations
 
 import dataclasses
+import time
 from typing import Any, Callable
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
@@ -20,9 +21,10 @@ from rclpy.parameter import Parameter
 
 from tvc_core.params import (ChannelConfig, CHANNEL_NAMES, check_value, describe, from_mapping,
                              ParameterError, PLANT_SECTIONS, plant_only_fields, range_text)
+from tvc_core.timing import epoch_change_problem
 
 __all__ = ['ParameterSet', 'declare', 'descriptor', 'install_parameter_hooks', 'NODE_SECTIONS',
-           'excluded_fields',
+           'excluded_fields', 'install_epoch_hook',
            'channel_parameter_sets']
 
 # Per node: the ChannelConfig sections it declares for each channel (``<channel>.<section>.``),
@@ -196,6 +198,35 @@ def install_parameter_hooks(node: Node, sets: list[ParameterSet],
             sets[i].value = value
         pending.clear()
         apply()
+
+    node.add_on_set_parameters_callback(on_set)
+    node.add_post_set_parameters_callback(post_set)
+
+
+def install_epoch_hook(node: Node, get: Callable[[], int], put: Callable[[int], None],
+                       period_ns: int, problem: Callable[[int, int, int, int], str] =
+                       epoch_change_problem) -> None:
+    """Let the node's ``epoch_ns`` (scenario time 0 on the wall clock, realtime) be postponed
+    while it runs, by whole periods of its loop and only before the scenario begins: what
+    ``tvc hil`` does when the controller arms late. Any other change is refused with the
+    reason (``problem(old, new, now, period)``, by default
+    :func:`tvc_core.timing.epoch_change_problem`)."""
+    def on_set(params) -> SetParametersResult:
+        for p in params:
+            if p.name == 'epoch_ns':
+                why = problem(get(), int(p.value), time.time_ns(), period_ns)
+                if why:
+                    node.get_logger().warning(f'parameter change refused: {why}')
+                    return SetParametersResult(successful=False, reason=why)
+        return SetParametersResult(successful=True)
+
+    def post_set(params) -> None:
+        for p in params:
+            if p.name == 'epoch_ns' and int(p.value) != get():
+                before = get()
+                put(int(p.value))
+                node.get_logger().info(f'scenario time 0 postponed by '
+                                       f'{(int(p.value) - before) * 1e-9:.3f} s')
 
     node.add_on_set_parameters_callback(on_set)
     node.add_post_set_parameters_callback(post_set)

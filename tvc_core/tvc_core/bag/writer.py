@@ -393,6 +393,12 @@ class BagWriter:
             raise BagError(f'cannot finish {self._path}: {exc}; {_reindex_hint(self._dir)}') \
                 from None
 
+    def update_custom_data(self, key: str, value: str) -> None:
+        """Set one entry of ``custom_data`` before the bag is closed (metadata.yaml and the
+        closing metadata record carry it; a bag cut short keeps the one written on open)."""
+        self._check_open()
+        self._custom_data[str(key)] = str(value)
+
     def metadata(self) -> dict[str, Any]:
         """The ``rosbag2_bagfile_information`` mapping of what was written so far."""
         topics = [(_topic_metadata(t.name, t.type, t.serialization_format, t.profiles,
