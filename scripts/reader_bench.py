@@ -6,11 +6,13 @@ joins at scenario time 2 s, subscribes to the loop's three JointState topics and
 2 ms per message; 'none' is the clean run beside them.
 
     .venv/bin/python scripts/reader_bench.py [--runs N] [--only CASE ...] [--keep DIR]
-        [--profile XML]
+        [--profile XML] [--hogs N] [--no-record]
 
 Prints one JSON line per run: the drive's stalls (torque off), the samples and commands refused
 for their stamp, the recorder's drops, the maximum error against the scenario's own reference,
-the plant's and controller's longest period and the host's steal over the scenario.
+the plant's and controller's longest period and the host's steal over the scenario; and writes
+them to docs/measurements/reader-bench-DATE.md and .json. ``--hogs N`` runs N busy processes
+beside the rig the whole time (what a loaded bench machine does to it).
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import argparse
 import json
 import os
 from pathlib import Path
+import subprocess
 import sys
 import tempfile
 import time
@@ -26,6 +29,7 @@ import time
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / 'tests'))
 
+import measurements  # noqa: E402
 from test_outside_readers import read_during_run  # noqa: E402
 from tvc_core.bag import BagError  # noqa: E402
 
@@ -41,7 +45,12 @@ def main() -> int:
                         "the suite's (to compare one with another)")
     parser.add_argument('--startup', type=float, default=None,
                         help="tvc hil's --startup [s] (default: tvc hil's)")
+    parser.add_argument('--hogs', type=int, default=0, metavar='N',
+                        help='N busy processes beside the rig during the runs')
+    parser.add_argument('--no-record', action='store_true', help='do not write the dated '
+                        'measurement files docs/measurements/reader-bench-DATE.md and .json')
     args = parser.parse_args()
+    started = measurements.start()
     extra = () if args.startup is None else ('--startup', str(args.startup))
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     os.environ.setdefault('ROS_DOMAIN_ID', '61')
@@ -49,19 +58,48 @@ def main() -> int:
     if args.profile:        # applied as it is, as the suite's own is (tvc_ros.runner)
         hil_env = dict(os.environ, FASTRTPS_DEFAULT_PROFILES_FILE=os.path.abspath(args.profile),
                        ROS_AUTOMATIC_DISCOVERY_RANGE='SYSTEM_DEFAULT')
-    with tempfile.TemporaryDirectory() as tmp:
-        work = Path(args.keep or tmp)
-        work.mkdir(parents=True, exist_ok=True)
-        for _ in range(args.runs):
-            for case in args.only or CASES:
-                out = work / f'{case}-{time.monotonic_ns()}'
-                try:
-                    figures = read_during_run(out, case, hil_env=hil_env, extra=extra)
-                except (AssertionError, BagError) as exc:
-                    figures = {'cases': case, 'error': str(exc).splitlines()[-1:]}
-                figures.pop('warnings', None)
-                print(json.dumps(figures), flush=True)
+    hogs = [subprocess.Popen([sys.executable, '-c', 'while True: pass'])
+            for _ in range(args.hogs)]
+    rows = []
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            work = Path(args.keep or tmp)
+            work.mkdir(parents=True, exist_ok=True)
+            for _ in range(args.runs):
+                for case in args.only or CASES:
+                    out = work / f'{case}-{time.monotonic_ns()}'
+                    try:
+                        figures = read_during_run(out, case, hil_env=hil_env, extra=extra)
+                    except (AssertionError, BagError) as exc:
+                        figures = {'cases': case, 'error': str(exc).splitlines()[-1:]}
+                    figures.pop('warnings', None)
+                    if not args.keep:
+                        figures.pop('run_dir', None)
+                    rows.append(figures)
+                    print(json.dumps(figures), flush=True)
+    finally:
+        for hog in hogs:
+            hog.kill()
+            hog.wait()
+    if not args.no_record:
+        setting = (f'profile `{args.profile}`' if args.profile else "the suite's profile") + \
+            (f', {args.hogs} busy processes beside the rig' if args.hogs else '')
+        measurements.record('reader-bench', started, {'rows': rows, 'hogs': args.hogs,
+                                                       'profile': args.profile},
+                            f'Rig: {setting}.\n\n' + table(rows))
     return 0
+
+
+KEYS = ('stalls', 'refused_stamp', 'recorder_drops', 'max_error_deg', 'plant_period_max_us',
+        'controller_period_max_us', 'vm_steal_ms', 'spec_met', 'error')
+
+
+def table(rows: list[dict]) -> str:
+    """One line per run: the reader's case and the loop's figures."""
+    lines = ['| outside reader | ' + ' | '.join(KEYS) + ' |', '|---|' + '---|' * len(KEYS)]
+    lines += [f'| {r["cases"]} | ' + ' | '.join(measurements.fmt(r.get(k)) for k in KEYS) + ' |'
+              for r in rows]
+    return '\n'.join(lines) + '\n'
 
 
 if __name__ == '__main__':
