@@ -24,6 +24,7 @@ from tvc_core.cdr import decode_clock, decode_joint_state
 from tvc_core.recorded_run import CUSTOM_KEY, read_run
 
 from conftest import recorded_so_far, wait_until
+from test_accounting import MISSING
 
 
 def tvc_hil(out, *extra):
@@ -66,6 +67,15 @@ def test_killed_controller_leaves_the_plant_safe_and_a_restart_resumes(tmp_path)
                 for m in [re.search(r'fault injected: (\S+) at t = ([\d.]+) s', w)] if m}
     kill_s, restart_s = injected['kill-controller'], injected['restart-controller']
     assert 4.0 <= kill_s < 4.5 and 5.0 <= restart_s < 5.5, injected
+    # every node's published counts against the bag: the killed controller counted what it
+    # sent up to its last count (once a second), the restarted one is a writer of its own, and
+    # the bag holds all of it -- a shortfall is named only on a topic the recorder itself
+    # dropped messages of (a loaded machine)
+    drops = json.loads((out / 'stats' / 'tvc_recorder.json').read_text())['drops']
+    for w in report['warnings']:
+        m = MISSING.match(w)
+        if m:
+            assert drops.get(m.group(1), 0) > 0, (w, drops)
     run = read_run(str(out))
     epoch = 0.0
     for ch in ('pitch', 'yaw'):
