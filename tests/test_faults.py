@@ -698,3 +698,24 @@ def test_scenario_time_0_is_only_postponed_by_whole_periods_before_it(ctx, which
         assert not result.successful and 'moves only before it' in result.reason
     finally:
         began.destroy_node()
+
+
+def test_the_recorder_notes_a_postponed_scenario_time_0_in_the_bag(ctx, tmp_path):
+    """The bag's record follows the loops' time 0 (any later value, while the bag is open):
+    metadata.yaml has the postponed one."""
+    import json
+    from tvc_bringup.recorder import RecorderNode
+    from tvc_core.bag import BagReader
+    epoch = time.time_ns() - 10**9               # already begun: the record follows anyway
+    record = json.dumps({'epoch_ns': epoch, 'scenario': 'step'})
+    node = RecorderNode(context=ctx, parameter_overrides=[
+        Parameter('output', value=str(tmp_path / 'bag')),
+        Parameter('custom_data', value=json.dumps({'tvc': record}))])
+    try:
+        result = node.set_parameters([Parameter('epoch_ns', value=epoch - 1)])[0]
+        assert not result.successful and 'only ever postponed' in result.reason
+        assert node.set_parameters([Parameter('epoch_ns', value=epoch + 10**9)])[0].successful
+    finally:
+        node.destroy_node()
+    kept = json.loads(BagReader(str(tmp_path / 'bag')).recorded_metadata['custom_data']['tvc'])
+    assert kept == {'epoch_ns': epoch + 10**9, 'scenario': 'step'}

@@ -290,7 +290,8 @@ class RecorderNode(TvcNode):
     def _follow_the_epoch(self, custom_data: dict) -> None:
         """A realtime run's record (custom_data ``tvc`` with an ``epoch_ns``) keeps scenario
         time 0 as the plant and the autopilot have it: ``epoch_ns`` here is postponed with
-        theirs (by ``tvc hil`` when the controller arms late), under the same rule."""
+        theirs (by ``tvc hil`` when the controller arms late). It notes the time 0 the loops
+        keep rather than keeping one, so it takes any later value while the bag is open."""
         try:
             record = json.loads(custom_data.get(CUSTOM_KEY, ''))
             epoch = int(record.get('epoch_ns') or 0)
@@ -305,9 +306,11 @@ class RecorderNode(TvcNode):
         def put(ns: int) -> None:
             record['epoch_ns'] = ns
             self.writer.update_custom_data(CUSTOM_KEY, json.dumps(record))
-        # the record only notes the time 0 the loops keep: it follows them whenever they move
-        install_epoch_hook(self, lambda: int(record['epoch_ns']), put, 1, lambda old, new, *_: (
-            '' if new >= old else 'epoch_ns: scenario time 0 is only ever postponed'))
+        def problem(old: int, new: int, *_) -> str:
+            if self.writer.closed:
+                return 'epoch_ns: the bag is closed'
+            return '' if new >= old else 'epoch_ns: scenario time 0 is only ever postponed'
+        install_epoch_hook(self, lambda: int(record['epoch_ns']), put, 1, problem)
 
 
 def main(args=None) -> None:
