@@ -306,10 +306,12 @@ class RecorderNode(TvcNode):
         def put(ns: int) -> None:
             record['epoch_ns'] = ns
             self.writer.update_custom_data(CUSTOM_KEY, json.dumps(record))
+
         def problem(old: int, new: int, *_) -> str:
             if self.writer.closed:
                 return 'epoch_ns: the bag is closed'
             return '' if new >= old else 'epoch_ns: scenario time 0 is only ever postponed'
+
         install_epoch_hook(self, lambda: int(record['epoch_ns']), put, 1, problem)
 
 
