@@ -86,13 +86,9 @@ def main() -> int:
 
 def table(rows: list[dict]) -> str:
     """One line per run: the case and its figures."""
-    keys = ['deadline_misses', 'period_p99_us', 'rate_hz', 'longest_gap_ms', 'max_error_deg',
-            'vm_steal_ms', 'refused', 'error']
-    keys = [k for k in keys if any(k in r for r in rows)]
-    lines = ['| case | ' + ' | '.join(keys) + ' |', '|---|' + '---|' * len(keys)]
-    lines += [f'| {r["case"]} | ' + ' | '.join(measurements.fmt(r.get(k)) for k in keys) + ' |'
-              for r in rows]
-    return '\n'.join(lines) + '\n'
+    return measurements.cases_table(rows, 'case', 'case', [
+        'deadline_misses', 'period_p99_us', 'rate_hz', 'longest_gap_ms', 'max_error_deg',
+        'vm_steal_ms', 'refused', 'error'])
 
 
 if __name__ == '__main__':

@@ -169,3 +169,13 @@ def runs_table(entries: list[dict]) -> str:
              '|---|' + '---|' * len(entries)]
     lines += [f'| {k} | ' + ' | '.join(fmt(e.get(k)) for e in entries) + ' |' for k in keys]
     return '\n'.join(lines)
+
+
+def cases_table(rows: list[dict], case_key: str, heading: str, keys) -> str:
+    """Markdown table of runs of several cases: a row per run, its case (``rows[i][case_key]``,
+    under ``heading``) first, then the figures ``keys`` that some run has."""
+    keys = [k for k in keys if any(k in r for r in rows)]
+    lines = [f'| {heading} | ' + ' | '.join(keys) + ' |', '|---|' + '---|' * len(keys)]
+    lines += [f'| {r[case_key]} | ' + ' | '.join(fmt(r.get(k)) for k in keys) + ' |'
+              for r in rows]
+    return '\n'.join(lines) + '\n'

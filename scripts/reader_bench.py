@@ -84,22 +84,17 @@ def main() -> int:
     if not args.no_record:
         setting = (f'profile `{args.profile}`' if args.profile else "the suite's profile") + \
             (f', {args.hogs} busy processes beside the rig' if args.hogs else '')
-        measurements.record('reader-bench', started, {'rows': rows, 'hogs': args.hogs,
-                                                       'profile': args.profile},
+        figures = {'rows': rows, 'hogs': args.hogs, 'profile': args.profile}
+        measurements.record('reader-bench', started, figures,
                             f'Rig: {setting}.\n\n' + table(rows))
     return 0
 
 
-KEYS = ('stalls', 'refused_stamp', 'recorder_drops', 'max_error_deg', 'plant_period_max_us',
-        'controller_period_max_us', 'vm_steal_ms', 'spec_met', 'error')
-
-
 def table(rows: list[dict]) -> str:
     """One line per run: the reader's case and the loop's figures."""
-    lines = ['| outside reader | ' + ' | '.join(KEYS) + ' |', '|---|' + '---|' * len(KEYS)]
-    lines += [f'| {r["cases"]} | ' + ' | '.join(measurements.fmt(r.get(k)) for k in KEYS) + ' |'
-              for r in rows]
-    return '\n'.join(lines) + '\n'
+    return measurements.cases_table(rows, 'cases', 'outside reader', [
+        'stalls', 'refused_stamp', 'recorder_drops', 'max_error_deg', 'plant_period_max_us',
+        'controller_period_max_us', 'vm_steal_ms', 'spec_met', 'error'])
 
 
 if __name__ == '__main__':
