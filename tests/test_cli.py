@@ -120,6 +120,17 @@ def test_interface_table_lists_every_topic():
         assert f'`{t.name}`' in proc.stdout and t.type in proc.stdout
 
 
+def test_text_report_of_a_run_stopped_before_anything_was_recorded_gives_its_warnings():
+    """tvc hil interrupted while it starts: no channels, and the text says why (it raised
+    StopIteration)."""
+    import io
+    from tvc_core.report import print_report
+    out = io.StringIO()
+    print_report({'source': 'tvc hil', 'channels': {}, 'spec': {}, 'spec_met': None,
+                  'warnings': ['interrupted by signal 2; reporting what was recorded']}, out)
+    assert 'interrupted by signal 2' in out.getvalue() and 'metric' not in out.getvalue()
+
+
 def test_text_report_puts_the_timing_in_lines_of_its_own():
     """A HIL report's timing (nested figures) reads as lines of its own, not one dict dump."""
     import io

@@ -54,10 +54,13 @@ def print_report(obj: dict, stream=sys.stdout) -> None:
         print('the plant differs from the controller\'s parameters (nominal -> plant): '
               + '; '.join(f'{k} {_text(a)} -> {_text(b)}' for k, (a, b) in differs.items()),
               file=stream)
-    keys = [k for k in next(iter(obj['channels'].values()))
+    channels = obj.get('channels') or {}
+    # a run stopped before anything was recorded has no channels: its warnings say why
+    keys = [k for k in next(iter(channels.values()), {})
             if k not in ('reference_kind', 'ground_truth')]
-    names = list(obj['channels'])
-    print(f'{"metric":28s}' + ''.join(f'{n:>14s}' for n in names), file=stream)
+    names = list(channels)
+    if names:
+        print(f'{"metric":28s}' + ''.join(f'{n:>14s}' for n in names), file=stream)
     for k in keys:
         cells = []
         for n in names:
