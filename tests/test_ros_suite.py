@@ -381,3 +381,48 @@ def test_a_controller_armed_late_postpones_the_scenario_instead_of_missing_it(tm
     step = min(r.stamp_ns for r in references if any(p.positions[0] for p in r.points))
     assert epoch <= step < epoch + 20_000_000         # the autopilot's 10 ms grid
     assert report['spec_met'] is True, report['spec']
+
+
+MOVE_EPOCH = '''
+import sys, time, rclpy
+from rcl_interfaces.srv import GetParameters, SetParameters
+from rclpy.parameter import Parameter
+rclpy.init()
+node = rclpy.create_node('bench_user')
+get = node.create_client(GetParameters, '/tvc_autopilot/get_parameters')
+put = node.create_client(SetParameters, '/tvc_autopilot/set_parameters')
+while not (get.wait_for_service(timeout_sec=0.2) and put.wait_for_service(timeout_sec=0.2)):
+    pass
+def epoch():
+    future = get.call_async(GetParameters.Request(names=['epoch_ns']))
+    rclpy.spin_until_future_complete(node, future, timeout_sec=2.0)
+    return future.result().values[0].integer_value
+while (epoch() - time.time_ns()) * 1e-9 > 1.0:      # a second before the scenario begins
+    time.sleep(0.02)
+request = SetParameters.Request(parameters=[
+    Parameter('epoch_ns', Parameter.Type.INTEGER, epoch() + 10**9).to_parameter_msg()])
+future = put.call_async(request)
+rclpy.spin_until_future_complete(node, future, timeout_sec=3.0)
+print(future.result().results[0].successful, flush=True)
+'''
+
+
+def test_a_time_0_moved_by_someone_else_is_named_in_the_report(tmp_path):
+    """A process of the bench postpones the autopilot's scenario time 0 by a second (its
+    parameter service is open to the domain, as every ROS node's is): the run goes on, and the
+    report names the node that kept another time 0 than the bag's record."""
+    out = tmp_path / 'run'
+    mover = subprocess.Popen([sys.executable, '-c', MOVE_EPOCH], stdout=subprocess.PIPE,
+                             text=True)
+    try:
+        proc = tvc('hil', '--scenario', 'step', '--duration', '2', '--out', str(out), '--json')
+        moved = mover.communicate(timeout=30)[0].strip()
+    finally:
+        if mover.poll() is None:
+            mover.kill()
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert moved == 'True', moved
+    report = json.loads(proc.stdout.strip().splitlines()[-1])
+    named = [w for w in report['warnings'] if "scenario time 0 is +1.000 s from the bag's" in w]
+    assert named and named[0].startswith('tvc_autopilot'), report['warnings']
+    assert not [w for w in report['warnings'] if w.startswith('tvc_plant')], report['warnings']

@@ -41,11 +41,11 @@ import numpy as np
 from .authority import token_node
 from .bag import BagError, BagReader
 from .cdr import CdrError, peek_header
-from .accounting import ACCOUNT_STATUS, COUNTED_AT
+from .accounting import ACCOUNT_STATUS, COUNTED_AT, SCENARIO_EPOCH
 from .interface import DIAGNOSTICS_TOPIC, loop_topic_of
 
 __all__ = ['TopicSenders', 'topic_senders', 'sender_warnings', 'bag_sender_warnings',
-           'UNREADABLE', 'Shortfall', 'shortfalls', 'shortfall_warnings']
+           'UNREADABLE', 'Shortfall', 'shortfalls', 'shortfall_warnings', 'epoch_warnings']
 
 # the sender of a message whose header does not decode
 UNREADABLE = '<header unreadable>'
@@ -153,8 +153,10 @@ class Shortfall:
         return self.published - self.recorded
 
 
-def _accounts(reader: BagReader) -> dict[str, list[tuple[int, dict[str, int]]]]:
-    """token -> its (counted_at_ns, {topic: published}) in time order, from /diagnostics."""
+def _accounts(reader: BagReader, epochs: dict[str, tuple[int, str, int]] | None = None
+              ) -> dict[str, list[tuple[int, dict[str, int]]]]:
+    """token -> its (counted_at_ns, {topic: published}) in time order, from /diagnostics;
+    into ``epochs`` token -> (counted_at_ns, status name, scenario time 0) of its last count."""
     if not any(t.name == DIAGNOSTICS_TOPIC for t in reader.topics):
         return {}
     out: dict[str, list[tuple[int, dict[str, int]]]] = {}
@@ -165,13 +167,32 @@ def _accounts(reader: BagReader) -> dict[str, list[tuple[int, dict[str, int]]]]:
             values = {kv.key: kv.value for kv in status.values}
             try:
                 at = int(values.pop(COUNTED_AT))
+                epoch = values.pop(SCENARIO_EPOCH, None)
                 counts = {k: int(v) for k, v in values.items()}
+                epoch = None if epoch is None else int(epoch)
             except (KeyError, ValueError):
                 continue
             out.setdefault(status.hardware_id, []).append((at, counts))
+            if epochs is not None and epoch is not None and \
+                    at >= epochs.get(status.hardware_id, (at,))[0]:
+                epochs[status.hardware_id] = (at, status.name[:-len(ACCOUNT_STATUS)], epoch)
     for counts in out.values():
         counts.sort(key=lambda c: c[0])
     return out
+
+
+def epoch_warnings(reader: BagReader, epoch_ns: int, namespace: str = '') -> list[str]:
+    """One line for each node of the rig in ``namespace`` whose last count says it kept
+    another scenario time 0 than the bag's record (``epoch_ns``): its time 0 was moved by
+    someone other than the run."""
+    epochs: dict[str, tuple[int, str, int]] = {}
+    _accounts(reader, epochs)
+    rig = namespace.strip('/')
+    return [f"{node}'s scenario time 0 is {(kept - epoch_ns) * 1e-9:+.3f} s from the bag's: "
+            f'its epoch_ns was changed other than by the run (the figures on scenario time do '
+            f'not hold for it)'
+            for _, node, kept in sorted(epochs.values(), key=lambda e: e[1])
+            if kept != epoch_ns and (node.rpartition('/')[0] == rig)]
 
 
 def _shortfalls(reader: BagReader, times: dict[tuple[str, str], list[int]]) -> list[Shortfall]:

@@ -54,6 +54,8 @@ class TvcNode(Node):
 
     def __init__(self, name: str, **node_kwargs) -> None:
         self.published_by_topic: dict[str, int] = {}      # loop topic -> messages published
+        # the scenario time 0 the node keeps, said with its counts (install_epoch_hook)
+        self.scenario_epoch: Callable[[], int] | None = None
         self._pub_accounts = None
         super().__init__(name, **node_kwargs)
         self.finished = Future()
@@ -88,8 +90,9 @@ class TvcNode(Node):
             self._pub_accounts = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC,
                                                        topic_qos(DIAGNOSTICS_TOPIC))
         now_ns = time.time_ns()
+        epoch = self.scenario_epoch() if self.scenario_epoch is not None else None
         self._pub_accounts.publish(diagnostic_array(now_ns, [account_record(
-            self.diagnostic_name, self.token, dict(self.published_by_topic), now_ns)]))
+            self.diagnostic_name, self.token, dict(self.published_by_topic), now_ns, epoch)]))
 
     def qualified_node_name(self, name: str) -> str:
         """``name`` as a fully qualified node name, resolved in this node's namespace

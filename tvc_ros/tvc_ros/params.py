@@ -230,6 +230,7 @@ def install_epoch_hook(node: Node, get: Callable[[], int], put: Callable[[int], 
 
     node.add_on_set_parameters_callback(on_set)
     node.add_post_set_parameters_callback(post_set)
+    node.scenario_epoch = get        # said on /diagnostics, so a bag shows who kept which
 
 
 def _integer_override_as_float(node: Node, name: str, default: Any) -> None:
