@@ -29,7 +29,7 @@ class ScenarioStart:
     grid_ns: int
     nodes: tuple[str, ...]
     on_move: Callable[[int], None] = lambda epoch_ns: None
-    lead_ns: int = 300_000_000
+    lead_ns: int = 600_000_000       # more than one pass of the arming loop
     step_ns: int = 1_000_000_000
     postponed_ns: int = 0
 
