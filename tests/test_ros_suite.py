@@ -384,9 +384,18 @@ def test_a_controller_armed_late_postpones_the_scenario_instead_of_missing_it(tm
 
 
 MOVE_EPOCH = '''
-import sys, time, rclpy
+import sys, time, rclpy, yaml
 from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.parameter import Parameter
+params = sys.argv[1]                 # the run's params/tvc_autopilot.yaml
+def planned():
+    try:
+        with open(params) as f:
+            return yaml.safe_load(f)['/**']['ros__parameters']['epoch_ns']
+    except (OSError, TypeError, KeyError):
+        return None
+while planned() is None:             # the run's autopilot, not a node of an earlier test
+    time.sleep(0.05)
 rclpy.init()
 node = rclpy.create_node('bench_user')
 get = node.create_client(GetParameters, '/tvc_autopilot/get_parameters')
@@ -397,13 +406,14 @@ def epoch():
     future = get.call_async(GetParameters.Request(names=['epoch_ns']))
     rclpy.spin_until_future_complete(node, future, timeout_sec=2.0)
     return future.result().values[0].integer_value
-while (epoch() - time.time_ns()) * 1e-9 > 1.0:      # a second before the scenario begins
-    time.sleep(0.02)
+while epoch() != planned() or (epoch() - time.time_ns()) * 1e-9 > 2.0:
+    time.sleep(0.02)                 # this run's, two seconds before its scenario begins
 request = SetParameters.Request(parameters=[
     Parameter('epoch_ns', Parameter.Type.INTEGER, epoch() + 10**9).to_parameter_msg()])
 future = put.call_async(request)
 rclpy.spin_until_future_complete(node, future, timeout_sec=3.0)
-print(future.result().results[0].successful, flush=True)
+result = future.result().results[0]
+print(result.successful, result.reason, flush=True)
 '''
 
 
@@ -412,16 +422,19 @@ def test_a_time_0_moved_by_someone_else_is_named_in_the_report(tmp_path):
     parameter service is open to the domain, as every ROS node's is): the run goes on, and the
     report names the node that kept another time 0 than the bag's record."""
     out = tmp_path / 'run'
-    mover = subprocess.Popen([sys.executable, '-c', MOVE_EPOCH], stdout=subprocess.PIPE,
-                             text=True)
+    mover = subprocess.Popen([sys.executable, '-c', MOVE_EPOCH,
+                              str(out / 'params' / 'tvc_autopilot.yaml')],
+                             stdout=subprocess.PIPE, text=True)
     try:
-        proc = tvc('hil', '--scenario', 'step', '--duration', '2', '--out', str(out), '--json')
+        # time enough for the bench user to find the autopilot before the scenario begins
+        proc = tvc('hil', '--scenario', 'step', '--duration', '2', '--startup', '6', '--out',
+                   str(out), '--json')
         moved = mover.communicate(timeout=30)[0].strip()
     finally:
         if mover.poll() is None:
             mover.kill()
     assert proc.returncode == 0, proc.stderr[-3000:]
-    assert moved == 'True', moved
+    assert moved.startswith('True'), moved
     report = json.loads(proc.stdout.strip().splitlines()[-1])
     named = [w for w in report['warnings'] if "scenario time 0 is +1.000 s from the bag's" in w]
     assert named and named[0].startswith('tvc_autopilot'), report['warnings']
