@@ -335,12 +335,18 @@ def test_silent_sensors_give_the_safe_state_within_the_timeout(armed):
     stalled = rig.longest_pause_s
     assert rig.channel().state == 'fault' and 'stale' in rig.channel().reason
     timeout = SILENCE_TIMEOUT_PERIODS * 1e-3   # supervisor.sensor_timeout_periods x 1 ms
+    # when the controller took the last sample in (DDS delivers it on a thread of its own,
+    # which this loop's stall measure does not see: CI once delivered it 63 ms after it left)
+    arrived = max(rig.node.loop.sensors.arrival_s.values())
     measured('sensors silent', time_to_fault_ms=round((t_fault - t_last) * 1e3, 1),
-             timeout_ms=timeout * 1e3, rig_stalled_ms=round(stalled * 1e3, 1))
-    # never before the timeout; after it within a period by design, plus what this test
-    # process measured itself standing still, plus the controller's own timer late in this
-    # shared executor (CI measured 207.2 ms once with 1.5 ms of measured stall)
-    assert timeout - 0.002 < t_fault - t_last < timeout + 0.01 + stalled
+             timeout_ms=timeout * 1e3, delivered_after_ms=round((arrived - t_last) * 1e3, 1),
+             rig_stalled_ms=round(stalled * 1e3, 1))
+    # never before the timeout; after the last sample's arrival within a period by design, plus
+    # what this test process measured itself standing still, plus the controller's own timer
+    # late in this shared executor (CI measured 207.2 ms once with 1.5 ms of measured stall)
+    assert t_last <= arrived < t_fault
+    assert timeout - 0.002 < t_fault - t_last
+    assert timeout - 0.002 < t_fault - arrived < timeout + 0.01 + stalled
     rig.spin(0.6)
     # until the timeout it repeats the answer to the last sample (a drive refuses it once it is
     # max_command_age_periods old); from the fault on it sends nothing
