@@ -31,7 +31,7 @@ from .controllers import INTERNAL_NAMES
 from .params import (ActuatorParams, ChannelConfig, CHANNEL_NAMES, differences,
                      PLANT_SECTIONS, ReferenceParams, SupervisorParams, to_mapping)
 from .reference import ReferenceSample, ReferenceTracker
-from .senders import bag_sender_warnings, epoch_warnings
+from .senders import bag_sender_warnings
 from .sim import ChannelRun, SimResult
 
 __all__ = ['write_run', 'read_run', 'RunData', 'channel_constants', 'plant_record',
@@ -451,9 +451,7 @@ def read_run(bag: str, namespace: str | None = None) -> RunData:
             nozzle_limit_rad=k.get('nozzle_limit_rad', act.nozzle_limit_rad),
             moment_arm_m=k.get('moment_arm_m', act.moment_arm_m),
             stop_hits=int(np.sum(np.diff(np.abs(np.nan_to_num(lv[:, 4]))) > 0)))
-    notes.extend(bag_sender_warnings(reader, str(custom.get('source', '')), ns))
-    if epoch:
-        notes.extend(epoch_warnings(reader, epoch, ns))
+    notes.extend(bag_sender_warnings(reader, str(custom.get('source', '')), ns, epoch))
     header = {k: custom[k] for k in ('source', 'scenario', 'controller', 'clock', 'seed',
                                      'rate_hz', 'sensors', 'duration_s', 'plant_params')
               if k in custom}

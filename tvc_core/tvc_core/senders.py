@@ -45,7 +45,7 @@ from .accounting import ACCOUNT_STATUS, COUNTED_AT, SCENARIO_EPOCH
 from .interface import DIAGNOSTICS_TOPIC, loop_topic_of
 
 __all__ = ['TopicSenders', 'topic_senders', 'sender_warnings', 'bag_sender_warnings',
-           'UNREADABLE', 'Shortfall', 'shortfalls', 'shortfall_warnings', 'epoch_warnings']
+           'UNREADABLE', 'Shortfall', 'shortfalls', 'shortfall_warnings']
 
 # the sender of a message whose header does not decode
 UNREADABLE = '<header unreadable>'
@@ -123,18 +123,24 @@ def sender_warnings(senders: list[TopicSenders]) -> list[str]:
     return out
 
 
-def bag_sender_warnings(reader: BagReader, source: str, namespace: str | None = None
-                        ) -> list[str]:
+def bag_sender_warnings(reader: BagReader, source: str, namespace: str | None = None,
+                        epoch_ns: int = 0) -> list[str]:
     """:func:`sender_warnings` and :func:`shortfall_warnings` of a bag recorded by ``source``
-    (custom data 'source'); none for a bag of ``tvc sim``, which carries no identities."""
+    (custom data 'source'), and with the record's scenario time 0 (``epoch_ns``, 0: none) a
+    line for each node of the rig whose counts say it kept another; none for a bag of
+    ``tvc sim``, which carries no identities."""
     if source == 'tvc sim':
         return []
     senders, times = _read_senders(reader, namespace)
+    epochs: dict[str, tuple[int, str, int]] = {}
     try:
-        missing = shortfall_warnings(_shortfalls(reader, times))
+        accounts = _accounts(reader, epochs)     # one pass over /diagnostics serves both
+        missing = shortfall_warnings(_shortfalls(accounts, times))
     except BagError as exc:
-        missing = [f'what the writers published cannot be read from {DIAGNOSTICS_TOPIC}: {exc}']
-    return sender_warnings(senders) + missing
+        return sender_warnings(senders) + [
+            f'what the writers published cannot be read from {DIAGNOSTICS_TOPIC}: {exc}']
+    moved = _epoch_warnings(epochs, epoch_ns, namespace or '') if epoch_ns else []
+    return sender_warnings(senders) + missing + moved
 
 
 @dataclass(frozen=True)
@@ -181,12 +187,11 @@ def _accounts(reader: BagReader, epochs: dict[str, tuple[int, str, int]] | None 
     return out
 
 
-def epoch_warnings(reader: BagReader, epoch_ns: int, namespace: str = '') -> list[str]:
-    """One line for each node of the rig in ``namespace`` whose last count says it kept
-    another scenario time 0 than the bag's record (``epoch_ns``): its time 0 was moved by
-    someone other than the run."""
-    epochs: dict[str, tuple[int, str, int]] = {}
-    _accounts(reader, epochs)
+def _epoch_warnings(epochs: dict[str, tuple[int, str, int]], epoch_ns: int,
+                    namespace: str) -> list[str]:
+    """One line for each node of the rig in ``namespace`` whose last count (``epochs``, from
+    :func:`_accounts`) says it kept another scenario time 0 than the bag's record
+    (``epoch_ns``): its time 0 was moved by someone other than the run."""
     rig = namespace.strip('/')
     return [f"{node}'s scenario time 0 is {(kept - epoch_ns) * 1e-9:+.3f} s from the bag's: "
             f'its epoch_ns was changed other than by the run (the figures on scenario time do '
@@ -195,9 +200,10 @@ def epoch_warnings(reader: BagReader, epoch_ns: int, namespace: str = '') -> lis
             if kept != epoch_ns and (node.rpartition('/')[0] == rig)]
 
 
-def _shortfalls(reader: BagReader, times: dict[tuple[str, str], list[int]]) -> list[Shortfall]:
+def _shortfalls(accounts: dict[str, list[tuple[int, dict[str, int]]]],
+                times: dict[tuple[str, str], list[int]]) -> list[Shortfall]:
     out = []
-    for token, counts in _accounts(reader).items():
+    for token, counts in accounts.items():
         for topic in sorted({t for _, c in counts for t in c}):
             sent = np.sort(np.array(times.get((topic, token), []), dtype=np.int64))
             if not len(sent):
@@ -216,7 +222,7 @@ def _shortfalls(reader: BagReader, times: dict[tuple[str, str], list[int]]) -> l
 def shortfalls(reader: BagReader, namespace: str | None = None) -> list[Shortfall]:
     """What each writer of a loop topic counted as published and the bag does not hold (see
     the module's docstring); [] when the bag holds every message, or no counts."""
-    return _shortfalls(reader, _read_senders(reader, namespace)[1])
+    return _shortfalls(_accounts(reader), _read_senders(reader, namespace)[1])
 
 
 def shortfall_warnings(found: list[Shortfall]) -> list[str]:
